@@ -1,0 +1,7 @@
+"""bike8d: 8D pose of articulated bicycles and cyclists from one RGB image.
+
+The conventions (frames, Euler order, camera, keypoint order, crop, file formats, metrics)
+are those of SPEC.md; `bike8d.kinematics` and `bike8d.geometry` state each one once.
+"""
+
+__version__ = "0.1.0"

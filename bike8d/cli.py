@@ -1,0 +1,219 @@
+"""The `bike8d` command: thin. Each subcommand parses its arguments, calls one library function
+(imported lazily so `bike8d keypoints` does not pay for the renderer or the network) and prints.
+
+Bad input raises `Bike8dError`; it is printed on one line with a non-zero exit, no traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import sys
+
+from bike8d.errors import Bike8dError
+
+
+# --- issue 2: bicycles, riders, keypoints, viewer --------------------------------------------------
+def _bikes(args):
+    from bike8d.assets.catalogue import format_catalogue
+
+    print(format_catalogue())
+
+
+def _riders(args):
+    from bike8d.assets.rider import format_riders
+
+    print(format_riders())
+
+
+def _keypoints(args):
+    from bike8d.assets.catalogue import keypoints_report
+    from bike8d.kinematics.pose import parse_pose
+
+    print(json.dumps(keypoints_report(args.bike, parse_pose(args.pose))))
+
+
+def _show(args):
+    from bike8d.assets.viewer import show
+    from bike8d.kinematics.pose import parse_pose
+
+    path = show(args.bike, parse_pose(args.pose), args.out, rider=args.rider)
+    print(f"wrote {path}")
+
+
+# --- issue 3: synthetic data ----------------------------------------------------------------------
+def _synth(args):
+    from bike8d.data.synth import SynthConfig, synthesize
+
+    cfg = SynthConfig.from_cli(args)
+    synthesize(cfg)
+
+
+def _preview(args):
+    from bike8d.data.preview import preview
+
+    print(f"wrote {preview(args.data, args.out, num=args.num, seed=args.seed)}")
+
+
+# --- issue 4: training and evaluation of the network ----------------------------------------------
+def _train(args):
+    from bike8d.train import train_from_cli
+
+    train_from_cli(args)
+
+
+def _evaluate(args):
+    from bike8d.evaluate import evaluate_from_cli
+
+    evaluate_from_cli(args)
+
+
+# --- issue 5: metrics, baseline, reports ----------------------------------------------------------
+def _eval(args):
+    from bike8d.metrics.evaluate_files import evaluate_files
+
+    summary = evaluate_files(args.gt, args.pred, args.out, per_sample=args.per_sample)
+    print(summary)
+
+
+def _baseline(args):
+    from bike8d.baseline import baseline_from_cli
+
+    baseline_from_cli(args)
+
+
+def _report(args):
+    from bike8d.report import report_from_cli
+
+    report_from_cli(args)
+
+
+def _ablate(args):
+    from bike8d.report import ablate_from_cli
+
+    ablate_from_cli(args)
+
+
+def _reproduce(args):
+    from bike8d.reproduce import reproduce_from_cli
+
+    reproduce_from_cli(args)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="bike8d", description=__doc__.splitlines()[0])
+    p.add_argument("-v", "--verbose", action="store_true", help="log debug messages")
+    sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    s = sub.add_parser("bikes", help="list the bicycle catalogue with key dimensions")
+    s.set_defaults(fn=_bikes)
+    s = sub.add_parser("riders", help="list the riders")
+    s.set_defaults(fn=_riders)
+
+    pose_help = "comma-separated NAME=VALUE, names theta_p,theta_s,theta_x,theta_y,theta_z,t_x,t_y,t_z " \
+                "(degrees, metres; missing ones are 0)"
+    s = sub.add_parser("keypoints", help="print canonical and posed keypoints of a bicycle as JSON")
+    s.add_argument("--bike", required=True, help="catalogue index or name")
+    s.add_argument("--pose", default="", help=pose_help)
+    s.set_defaults(fn=_keypoints)
+
+    s = sub.add_parser("show", help="write a posed bicycle (and rider) as GLB or a PNG with 3 views")
+    s.add_argument("--bike", required=True, help="catalogue index or name")
+    s.add_argument("--rider", default=None, help="rider index or name")
+    s.add_argument("--pose", default="", help=pose_help)
+    s.add_argument("--out", required=True, help="output .glb or .png")
+    s.set_defaults(fn=_show)
+
+    s = sub.add_parser("synth", help="render a synthetic dataset (SPEC §5)")
+    s.add_argument("--out", required=True, help="dataset folder")
+    s.add_argument("--num", type=int, default=None, help="number of frames")
+    s.add_argument("--seed", type=int, default=0)
+    s.add_argument("--rider-fraction", type=float, default=0.0, help="fraction of frames with a rider")
+    s.add_argument("--bikes", default=None, help="comma-separated catalogue ids/names (default: all)")
+    s.add_argument("--random-bikes", type=int, default=0, help="add this many random bicycles")
+    s.add_argument("--size", type=int, default=512, help="image size in pixels (square)")
+    s.add_argument("--workers", type=int, default=1, help="rendering processes")
+    s.add_argument("--shard", default=None, help="I/N: render only shard I of N (merge later)")
+    s.add_argument("--split-by", choices=["random", "bike"], default="random")
+    s.add_argument("--val-fraction", type=float, default=0.25)
+    s.add_argument("--preset", choices=["paper"], default=None, help="the paper's recipe")
+    s.add_argument("--overwrite", action="store_true", help="replace a non-resumable output folder")
+    s.add_argument("--merge", action="store_true", help="merge finished shards in --out")
+    s.set_defaults(fn=_synth)
+
+    s = sub.add_parser("preview", help="contact sheet of a dataset with boxes, keypoints, heading")
+    s.add_argument("data", help="dataset folder")
+    s.add_argument("--out", required=True, help="output PNG")
+    s.add_argument("--num", type=int, default=16)
+    s.add_argument("--seed", type=int, default=0)
+    s.set_defaults(fn=_preview)
+
+    s = sub.add_parser("train", help="train the 8D network")
+    s.add_argument("--config", required=True, help="YAML config (configs/cpu.yaml, configs/paper.yaml)")
+    s.add_argument("--data", required=True, help="synthetic dataset folder")
+    s.add_argument("--real", default=None, help="real dataset folder (COCO 2D keypoints)")
+    s.add_argument("--out", required=True, help="run folder")
+    s.add_argument("--resume", action="store_true", help="continue from the run folder's last checkpoint")
+    s.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override a config field")
+    s.set_defaults(fn=_train)
+
+    s = sub.add_parser("evaluate", help="predict a dataset's validation split with a checkpoint and score it")
+    s.add_argument("--checkpoint", required=True, help="checkpoint file or run folder")
+    s.add_argument("--data", required=True, help="dataset folder")
+    s.add_argument("--out", required=True, help="output folder")
+    s.add_argument("--split", default="val")
+    s.set_defaults(fn=_evaluate)
+
+    s = sub.add_parser("eval", help="score predictions.json against annotations.json (SPEC §7)")
+    s.add_argument("--gt", required=True, help="annotations.json")
+    s.add_argument("--pred", required=True, help="predictions.json")
+    s.add_argument("--out", required=True, help="metrics.json")
+    s.add_argument("--per-sample", default=None, help="per-sample errors file (default: beside --out)")
+    s.set_defaults(fn=_eval)
+
+    s = sub.add_parser("baseline", help="rigid-template PnP baseline (theta_p = theta_s = 0)")
+    s.add_argument("--data", required=True, help="dataset folder")
+    s.add_argument("--out", required=True, help="output folder")
+    s.add_argument("--sigma", type=float, default=2.0, help="pixel noise on ground-truth 2D keypoints")
+    s.add_argument("--keypoints-from", default=None, help="predictions.json whose keypoints_2d to fit instead")
+    s.add_argument("--seed", type=int, default=0)
+    s.set_defaults(fn=_baseline)
+
+    s = sub.add_parser("report", help="tables and figures from a run folder")
+    s.add_argument("run", help="run folder")
+    s.add_argument("--out", default=None, help="report folder (default: RUN/report)")
+    s.set_defaults(fn=_report)
+
+    s = sub.add_parser("ablate", help="train and evaluate the paper's ablation rows")
+    s.add_argument("--config", required=True)
+    s.add_argument("--data", required=True)
+    s.add_argument("--out", required=True)
+    s.set_defaults(fn=_ablate)
+
+    s = sub.add_parser("reproduce", help="data -> train -> evaluate -> baseline -> report, resumable")
+    g = s.add_mutually_exclusive_group(required=True)
+    g.add_argument("--quick", action="store_true", help="small set, about 20 minutes on 2 cores")
+    g.add_argument("--full", action="store_true", help="the paper's scale")
+    s.add_argument("--out", default=None, help="work folder (default: runs/reproduce-quick|full)")
+    s.set_defaults(fn=_reproduce)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    logging.basicConfig(level=logging.DEBUG if args.verbose else logging.INFO,
+                        format="%(levelname)s %(name)s: %(message)s")
+    try:
+        args.fn(args)
+    except Bike8dError as e:
+        print(f"bike8d {args.command}: error: {e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"bike8d {args.command}: interrupted", file=sys.stderr)
+        return 130
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

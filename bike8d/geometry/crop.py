@@ -1,0 +1,96 @@
+"""The crop I_b around a box (SPEC §4) and the box information fed to the network.
+
+For box b = [x, y, w, h]: s = max(w, h), centre (x + w/2, y + h/2),
+
+    H_b(u, v) = ((u - cx_b + s/2) S / s, (v - cy_b + s/2) S / s)
+
+The crop image is the same affine map of the image (zeros outside), so pixels and keypoints
+always agree. Normalised crop coordinates are 2 u' / S - 1.
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import torch
+
+from bike8d.geometry._backend import check_shape, numpy_compatible
+
+
+def _box_terms(box: torch.Tensor):
+    x, y, w, h = box.unbind(-1)
+    s = torch.maximum(w, h)
+    return x + w / 2, y + h / 2, s
+
+
+@numpy_compatible
+def crop_points(uv: torch.Tensor, box: torch.Tensor, size: int = 512) -> torch.Tensor:
+    """H_b: image pixels (..., N, 2) -> crop pixels (..., N, 2) for boxes (..., 4) and crop size S."""
+    check_shape(uv, (2,), "uv")
+    check_shape(box, (4,), "box")
+    cx, cy, s = (t.to(uv.dtype)[..., None] for t in _box_terms(box))
+    u = (uv[..., 0] - cx + s / 2) * size / s
+    v = (uv[..., 1] - cy + s / 2) * size / s
+    return torch.stack([u, v], -1)
+
+
+@numpy_compatible
+def uncrop_points(uv_crop: torch.Tensor, box: torch.Tensor, size: int = 512) -> torch.Tensor:
+    """H_b^-1: crop pixels (..., N, 2) -> image pixels (..., N, 2)."""
+    check_shape(uv_crop, (2,), "uv_crop")
+    cx, cy, s = (t.to(uv_crop.dtype)[..., None] for t in _box_terms(box))
+    u = uv_crop[..., 0] * s / size + cx - s / 2
+    v = uv_crop[..., 1] * s / size + cy - s / 2
+    return torch.stack([u, v], -1)
+
+
+def crop_matrix(box, size: int = 512) -> np.ndarray:
+    """H_b as a 2 x 3 affine matrix (float64) acting on continuous pixel coordinates."""
+    x, y, w, h = (float(t) for t in box)
+    s = max(w, h)
+    if s <= 0:
+        raise ValueError(f"box {list(box)} has no extent")
+    k = size / s
+    return np.array([[k, 0.0, -(x + w / 2 - s / 2) * k], [0.0, k, -(y + h / 2 - s / 2) * k]])
+
+
+def warp_crop(image: np.ndarray, box, size: int = 512, interpolation: int = cv2.INTER_LINEAR) -> np.ndarray:
+    """The crop image I_b: (H, W, C) or (H, W) -> (size, size, ...), zeros outside the image.
+
+    OpenCV maps pixel centres (integer indices); our coordinates put pixel i's centre at i + 0.5,
+    so the matrix is conjugated by that half-pixel shift and the warp is exactly H_b.
+    """
+    A = crop_matrix(box, size)
+    # continuous -> index: subtract 0.5; index -> continuous: add 0.5.
+    A_idx = A.copy()
+    A_idx[:, 2] = A[:, 2] + 0.5 * A[:, :2].sum(1) - 0.5
+    return cv2.warpAffine(image, A_idx, (size, size), flags=interpolation,
+                          borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+
+
+@numpy_compatible
+def normalise_crop(uv_crop: torch.Tensor, size: int = 512) -> torch.Tensor:
+    """Crop pixels -> [-1, 1] (the crop's edges are +-1)."""
+    return 2 * uv_crop / size - 1
+
+
+@numpy_compatible
+def denormalise_crop(x: torch.Tensor, size: int = 512) -> torch.Tensor:
+    """[-1, 1] -> crop pixels."""
+    return (x + 1) * size / 2
+
+
+@numpy_compatible
+def box_info(box: torch.Tensor, width: torch.Tensor, height: torch.Tensor) -> torch.Tensor:
+    """The 4 box numbers fed to the network (after CLIFF): (..., 4) -> (..., 4).
+
+    Normalised centre ((cx - W/2) / (W/2), (cy - H/2) / (H/2)), normalised max side max(w, h) / max(W, H)
+    and aspect ratio w / h.
+    """
+    check_shape(box, (4,), "box")
+    x, y, w, h = box.unbind(-1)
+    W = torch.as_tensor(width, dtype=box.dtype)
+    H = torch.as_tensor(height, dtype=box.dtype)
+    cx = (x + w / 2 - W / 2) / (W / 2)
+    cy = (y + h / 2 - H / 2) / (H / 2)
+    return torch.stack([cx, cy, torch.maximum(w, h) / torch.maximum(W, H), w / h.clamp_min(1e-6)], -1)
