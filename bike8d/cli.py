@@ -176,7 +176,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--data", required=True, help="dataset folder")
     s.add_argument("--out", required=True, help="output folder")
     s.add_argument("--sigma", type=float, default=2.0, help="pixel noise on ground-truth 2D keypoints")
-    s.add_argument("--keypoints-from", default=None, help="predictions.json whose keypoints_2d to fit instead")
+    s.add_argument("--keypoints-from", default=None,
+                   help="predictions.json whose keypoints_2d to fit instead")
     s.add_argument("--seed", type=int, default=0)
     s.set_defaults(fn=_baseline)
 

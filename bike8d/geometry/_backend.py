@@ -18,7 +18,7 @@ def numpy_compatible(fn):
     def wrapper(*args, **kwargs):
         if any(isinstance(a, torch.Tensor) for a in (*args, *kwargs.values())):
             return fn(*args, **kwargs)
-        conv = lambda a: torch.as_tensor(np.asarray(a, dtype=np.float64)) if _is_arraylike(a) else a
+        conv = lambda a: torch.from_numpy(np.array(a, dtype=np.float64)) if _is_arraylike(a) else a
         out = fn(*(conv(a) for a in args), **{k: conv(v) for k, v in kwargs.items()})
         return _to_numpy(out)
 

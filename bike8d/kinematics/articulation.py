@@ -27,12 +27,14 @@ def _check(kc: torch.Tensor, pose: torch.Tensor) -> None:
     check_shape(pose, (NUM_PARAMS,), "pose")
 
 
+@numpy_compatible
 def steering_axis(kc: torch.Tensor) -> torch.Tensor:
     """Unit steering axis a_s = (k3 - k4) / |k3 - k4|, pointing up the head tube. (..., 11, 3) -> (..., 3)."""
     a = kc[..., STEERING_AXIS_1, :] - kc[..., STEERING_AXIS_2, :]
     return a / a.norm(dim=-1, keepdim=True)
 
 
+@numpy_compatible
 def articulation_transforms(kc: torch.Tensor, pose: torch.Tensor) -> dict[str, torch.Tensor]:
     """Body-frame 4 x 4 rigid transforms of the three parts for a pose.
 
@@ -64,6 +66,7 @@ def articulation_transforms(kc: torch.Tensor, pose: torch.Tensor) -> dict[str, t
     }
 
 
+@numpy_compatible
 def body_transform(pose: torch.Tensor) -> torch.Tensor:
     """Body frame -> world, X = R p + T, as (..., 4, 4)."""
     check_shape(pose, (NUM_PARAMS,), "pose")
