@@ -1,0 +1,131 @@
+"""`bike8d reproduce`: one command from nothing to the paper's tables and figures.
+
+Stages, each resumable (a stage that finished leaves a marker and is skipped on a re-run; synthesis
+and training resume mid-way by themselves):
+
+    synth  ->  train  ->  evaluate  ->  baseline (GT 2D + noise, network 2D)  ->  report
+
+`--quick` is a small synthetic set and `configs/quick.yaml` (about 20 minutes on 2 cores);
+`--full` is the paper's recipe (`--preset paper`, `configs/paper.yaml`; a GPU machine and the SAM
+checkpoint named in that config).
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import time
+from dataclasses import dataclass
+from importlib import resources
+
+from bike8d.errors import Bike8dError
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class Recipe:
+    """What each scale renders and trains."""
+
+    name: str
+    synth_args: tuple[str, ...]  # arguments of `bike8d synth` besides --out
+    config: str  # a file in configs/
+    baseline_sigma: float = 2.0
+
+
+RECIPES = {
+    "quick": Recipe("quick", ("--num", "600", "--seed", "1", "--rider-fraction", "0.3", "--size", "512",
+                              "--workers", "2"), "quick.yaml"),
+    "full": Recipe("full", ("--preset", "paper", "--seed", "1", "--workers", str(os.cpu_count() or 1)),
+                   "paper.yaml"),
+}
+
+
+def config_path(name: str) -> str:
+    """A config shipped in the repository's configs/ folder (beside the package) or the package data."""
+    here = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "configs", name)
+    if os.path.exists(here):
+        return here
+    try:
+        p = resources.files("bike8d").joinpath("configs", name)
+        if p.is_file():
+            return str(p)
+    except (ModuleNotFoundError, FileNotFoundError):
+        pass
+    raise Bike8dError(f"config {name!r} not found (looked in {os.path.dirname(here)})")
+
+
+def _run(argv: list[str]) -> None:
+    """Run one `bike8d` subcommand in this process; errors propagate."""
+    from bike8d.cli import build_parser
+
+    log.info("bike8d %s", " ".join(argv))
+    args = build_parser().parse_args(argv)
+    args.fn(args)
+
+
+class Stages:
+    """Markers in WORK/.stages/<name>.done say which stages finished."""
+
+    def __init__(self, work: str):
+        self.dir = os.path.join(work, ".stages")
+        os.makedirs(self.dir, exist_ok=True)
+
+    def done(self, name: str) -> bool:
+        return os.path.exists(os.path.join(self.dir, f"{name}.done"))
+
+    def run(self, name: str, fn) -> None:
+        if self.done(name):
+            log.info("stage %s: done before, skipped", name)
+            return
+        t0 = time.time()
+        fn()
+        with open(os.path.join(self.dir, f"{name}.done"), "w") as f:
+            json.dump({"seconds": round(time.time() - t0, 1)}, f)
+        log.info("stage %s: %.0f s", name, time.time() - t0)
+
+
+def reproduce(scale: str, work: str) -> str:
+    """Run every stage of a recipe into `work`; returns the report's path."""
+    recipe = RECIPES[scale]
+    os.makedirs(work, exist_ok=True)
+    data = os.path.join(work, "data")
+    run_dir = os.path.join(work, "run")
+    eval_dir = os.path.join(work, "evaluate")
+    base_gt = os.path.join(work, "baseline-gt2d")
+    base_net = os.path.join(work, "baseline-net2d")
+    stages = Stages(work)
+
+    stages.run("synth", lambda: _run(["synth", "--out", data, *recipe.synth_args]))
+    resume = ["--resume"] if os.path.isdir(run_dir) and os.listdir(run_dir) else []
+    stages.run("train", lambda: _run(["train", "--config", config_path(recipe.config), "--data", data,
+                                      "--out", run_dir, *resume]))
+    stages.run("evaluate", lambda: _run(["evaluate", "--checkpoint", run_dir, "--data", data,
+                                         "--out", eval_dir]))
+    stages.run("baseline-gt2d", lambda: _run(["baseline", "--data", data, "--out", base_gt,
+                                              "--sigma", str(recipe.baseline_sigma)]))
+    stages.run("baseline-net2d", lambda: _run(["baseline", "--data", data, "--out", base_net, "--keypoints-from",
+                                               os.path.join(eval_dir, "predictions.json")]))
+    report_dir = os.path.join(work, "report")
+
+    def report():
+        from bike8d.report import Method, write_report
+
+        methods = [Method("bike8d (ours, 8D)", os.path.join(eval_dir, "predictions.json")),
+                   Method(f"rigid template + PnP, GT 2D σ={recipe.baseline_sigma:g}px",
+                          os.path.join(base_gt, "predictions.json"), is_articulated=False),
+                   Method("rigid template + PnP, network 2D", os.path.join(base_net, "predictions.json"),
+                          is_articulated=False)]
+        write_report(report_dir, os.path.join(data, "annotations.json"), methods,
+                     log_dir=run_dir, title=f"bike8d reproduce --{scale}")
+
+    stages.run("report", report)
+    return os.path.join(report_dir, "report.md")
+
+
+def reproduce_from_cli(args) -> None:
+    scale = "quick" if args.quick else "full"
+    work = args.out or os.path.join("runs", f"reproduce-{scale}")
+    path = reproduce(scale, work)
+    print(f"report: {os.path.abspath(path)}")
