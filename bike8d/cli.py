@@ -73,7 +73,7 @@ def _evaluate(args):
 def _eval(args):
     from bike8d.metrics.evaluate_files import evaluate_files
 
-    summary = evaluate_files(args.gt, args.pred, args.out, per_sample=args.per_sample)
+    summary = evaluate_files(args.gt, args.pred, args.out, per_sample=args.per_sample, split=args.split)
     print(summary)
 
 
@@ -170,6 +170,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--pred", required=True, help="predictions.json")
     s.add_argument("--out", required=True, help="metrics.json")
     s.add_argument("--per-sample", default=None, help="per-sample errors file (default: beside --out)")
+    s.add_argument("--split", default=None,
+                   help="split to evaluate, or 'all' (default: the splits the predictions cover)")
     s.set_defaults(fn=_eval)
 
     s = sub.add_parser("baseline", help="rigid-template PnP baseline (theta_p = theta_s = 0)")

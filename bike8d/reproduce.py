@@ -3,7 +3,7 @@
 Stages, each resumable (a stage that finished leaves a marker and is skipped on a re-run; synthesis
 and training resume mid-way by themselves):
 
-    synth  ->  train  ->  evaluate  ->  baseline (GT 2D + noise, network 2D)  ->  report
+    synth  ->  train  ->  evaluate  ->  baseline (GT 2D + noise, and the network's 2D)  ->  report
 
 `--quick` is a small synthetic set and `configs/quick.yaml` (about 20 minutes on 2 cores);
 `--full` is the paper's recipe (`--preset paper`, `configs/paper.yaml`; a GPU machine and the SAM
@@ -93,8 +93,7 @@ def reproduce(scale: str, work: str) -> str:
     data = os.path.join(work, "data")
     run_dir = os.path.join(work, "run")
     eval_dir = os.path.join(work, "evaluate")
-    base_gt = os.path.join(work, "baseline-gt2d")
-    base_net = os.path.join(work, "baseline-net2d")
+    base = os.path.join(work, "baseline")
     stages = Stages(work)
 
     stages.run("synth", lambda: _run(["synth", "--out", data, *recipe.synth_args]))
@@ -103,10 +102,9 @@ def reproduce(scale: str, work: str) -> str:
                                       "--out", run_dir, *resume]))
     stages.run("evaluate", lambda: _run(["evaluate", "--checkpoint", run_dir, "--data", data,
                                          "--out", eval_dir]))
-    stages.run("baseline-gt2d", lambda: _run(["baseline", "--data", data, "--out", base_gt,
-                                              "--sigma", str(recipe.baseline_sigma)]))
-    stages.run("baseline-net2d", lambda: _run(["baseline", "--data", data, "--out", base_net, "--keypoints-from",
-                                               os.path.join(eval_dir, "predictions.json")]))
+    stages.run("baseline", lambda: _run(["baseline", "--data", data, "--out", base, "--sigma",
+                                         str(recipe.baseline_sigma), "--keypoints-from",
+                                         os.path.join(eval_dir, "predictions.json")]))
     report_dir = os.path.join(work, "report")
 
     def report():
@@ -114,8 +112,8 @@ def reproduce(scale: str, work: str) -> str:
 
         methods = [Method("bike8d (ours, 8D)", os.path.join(eval_dir, "predictions.json")),
                    Method(f"rigid template + PnP, GT 2D σ={recipe.baseline_sigma:g}px",
-                          os.path.join(base_gt, "predictions.json"), is_articulated=False),
-                   Method("rigid template + PnP, network 2D", os.path.join(base_net, "predictions.json"),
+                          os.path.join(base, "gt_noise", "predictions.json"), is_articulated=False),
+                   Method("rigid template + PnP, network 2D", os.path.join(base, "network_kp", "predictions.json"),
                           is_articulated=False)]
         write_report(report_dir, os.path.join(data, "annotations.json"), methods,
                      log_dir=run_dir, title=f"bike8d reproduce --{scale}")
