@@ -113,8 +113,8 @@ def reproduce(scale: str, work: str) -> str:
         methods = [Method("bike8d (ours, 8D)", os.path.join(eval_dir, "predictions.json")),
                    Method(f"rigid template + PnP, GT 2D σ={recipe.baseline_sigma:g}px",
                           os.path.join(base, "gt_noise", "predictions.json"), is_articulated=False),
-                   Method("rigid template + PnP, network 2D", os.path.join(base, "network_kp", "predictions.json"),
-                          is_articulated=False)]
+                   Method("rigid template + PnP, network 2D",
+                          os.path.join(base, "network_kp", "predictions.json"), is_articulated=False)]
         write_report(report_dir, os.path.join(data, "annotations.json"), methods,
                      log_dir=run_dir, title=f"bike8d reproduce --{scale}")
 
