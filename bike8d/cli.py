@@ -90,7 +90,7 @@ def _report(args):
 
 
 def _ablate(args):
-    from bike8d.report import ablate_from_cli
+    from bike8d.ablate import ablate_from_cli
 
     ablate_from_cli(args)
 
@@ -192,6 +192,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--config", required=True)
     s.add_argument("--data", required=True)
     s.add_argument("--out", required=True)
+    s.add_argument("--rows", default=None, help="comma-separated rows (default: all five)")
+    s.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override a config field")
     s.set_defaults(fn=_ablate)
 
     s = sub.add_parser("reproduce", help="data -> train -> evaluate -> baseline -> report, resumable")

@@ -21,6 +21,7 @@ from bike8d.geometry.camera import project
 from bike8d.geometry.rotation import euler_xyz_to_matrix
 from bike8d.kinematics.keypoints import NUM_KEYPOINTS, SKELETON
 from bike8d.kinematics.pose import PARAMS, ROTATION, TRANSLATION
+from bike8d.losses import ABLATIONS, TERMS
 from bike8d.metrics import evaluate
 
 log = logging.getLogger(__name__)
@@ -34,22 +35,16 @@ PAPER_ADD = 0.271
 PAPER_AR2D = {"image": {"px5": 7.68, "px10": 23.72, "px20": 52.76, "px30": 70.53},
               "crop": {"px5": 22.53, "px10": 48.74, "px20": 78.77, "px30": 91.33},
               "real_coco_image": {"px5": 3.14, "px10": 10.62, "px20": 31.92, "px30": 50.05}}
-# Table 4 rows of the paper: (name, 3D25, 3D50, 5deg5cm, ADD, theta_p MAE, theta_s MAE).
+# Table 4 rows of the paper: (3D25, 3D50, 5deg5cm, ADD, theta_p MAE, theta_s MAE); rows as losses.ABLATIONS.
 PAPER_ABLATION = {
     "full": (91.50, 59.40, 5.03, 0.271, 30.98, 25.27),
     "no_ps": (88.69, 50.83, 4.82, 0.305, None, None),
     "no_ps_3d": (85.80, 46.21, 5.53, 0.325, None, None),
-    "no_2d": (87.20, 49.62, 3.96, 0.307, 31.12, 24.60),
+    "no_2dk": (87.20, 49.62, 3.96, 0.307, 31.12, 24.60),
     "6d": (96.95, 73.20, 7.51, 0.226, None, None),
 }
-ABLATION_TERMS = {  # which loss terms each ablation row keeps (Table 4)
-    "full": ("R", "T", "ps", "3D", "2DK", "2Dcon", "aux"),
-    "no_ps": ("R", "T", "3D", "2DK", "2Dcon", "aux"),
-    "no_ps_3d": ("R", "T", "2DK", "2Dcon", "aux"),
-    "no_2d": ("R", "T", "ps", "3D", "aux"),
-    "6d": ("R", "T"),
-}
-LOSS_COLUMNS = ("R", "T", "ps", "3D", "2DK", "2Dcon", "aux")
+ABLATION_TERMS = {row: tuple(t for t in TERMS if t not in off) for row, off in ABLATIONS.items()}
+LOSS_COLUMNS = TERMS
 SYMBOL = {"theta_x": "θX", "theta_y": "θY", "theta_z": "θZ", "t_x": "tX", "t_y": "tY", "t_z": "tZ",
           "theta_p": "θp", "theta_s": "θs"}
 TABLE1_ORDER = ("theta_x", "theta_y", "theta_z", "t_x", "t_y", "t_z", "theta_p", "theta_s")
