@@ -1,0 +1,297 @@
+"""Offscreen rasteriser: moderngl on EGL (Mesa llvmpipe without a GPU), the SPEC pinhole camera.
+
+Two passes per frame over the same GPU buffers:
+
+1. shading, multisampled (MSAA): Blinn-Phong with a Schlick Fresnel term and a sky/ground environment,
+   written as sRGB with coverage alpha (transparent background);
+2. geometry, one sample per pixel: metric depth (camera Z - C_z) and the index of the item seen,
+   for keypoint visibility.
+
+Camera (SPEC §1): world X right, Y down, Z forward, camera axes = world axes, centre C, intrinsics K.
+The GL clip matrix maps a world point to window coordinates equal to the COCO pixel coordinates
+(u, v) of `geometry.camera.project` -- GL window row j covers v in [j, j+1) and is read back as image
+row j, so image row 0 is the top of the picture and pixel centres are (i + 0.5, j + 0.5) in both.
+Meshes are uploaded once (`Renderer.upload`) and placed per frame by 4 x 4 model matrices.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from bike8d.errors import Bike8dError
+from bike8d.geometry.camera import Camera
+from bike8d.render.lighting import Lighting
+
+NEAR = 0.3  # clip planes, metres of camera depth
+FAR = 200.0
+DEFAULT_SAMPLES = 4  # MSAA samples per pixel
+SMOOTH_ANGLE_DEG = 40.0  # faces meeting at a sharper angle than this keep their own normal
+SYSTEM_PACKAGES = "libegl1 libegl-mesa0 libgl1-mesa-dri libgbm1"  # Debian/Ubuntu: EGL + llvmpipe
+
+_VERTEX = """
+#version 330
+uniform mat4 u_model;
+uniform mat4 u_viewproj;
+in vec3 in_pos;
+in vec3 in_normal;
+out vec3 v_world;
+out vec3 v_normal;
+void main() {
+    vec4 w = u_model * vec4(in_pos, 1.0);
+    v_world = w.xyz;
+    v_normal = mat3(u_model) * in_normal;
+    gl_Position = u_viewproj * w;
+}
+"""
+
+_SHADE = """
+#version 330
+uniform vec3 u_cam;
+uniform vec3 u_albedo;      // linear RGB
+uniform float u_metallic;
+uniform float u_roughness;
+uniform vec3 u_key_dir;
+uniform vec3 u_key_col;
+uniform vec3 u_fill_dir;
+uniform vec3 u_fill_col;
+uniform vec3 u_sky;
+uniform vec3 u_ground;
+in vec3 v_world;
+in vec3 v_normal;
+out vec4 f_color;
+const vec3 UP = vec3(0.0, -1.0, 0.0);   // world Y is down
+
+vec3 light(vec3 n, vec3 v, vec3 l, vec3 c, vec3 diff, vec3 f0, float shin) {
+    float ndl = max(dot(n, l), 0.0);
+    vec3 h = normalize(l + v);
+    vec3 fres = f0 + (1.0 - f0) * pow(1.0 - max(dot(h, v), 0.0), 5.0);
+    float spec = (shin + 8.0) / 25.13 * pow(max(dot(n, h), 0.0), shin);
+    return c * ndl * (diff + fres * spec);
+}
+
+void main() {
+    vec3 n = normalize(v_normal);
+    vec3 v = normalize(u_cam - v_world);
+    if (dot(n, v) < 0.0) n = -n;                  // two-sided
+    vec3 f0 = mix(vec3(0.04), u_albedo, u_metallic);
+    vec3 diff = u_albedo * (1.0 - u_metallic);
+    float shin = exp2(mix(10.0, 1.0, u_roughness));
+    vec3 col = light(n, v, normalize(u_key_dir), u_key_col, diff, f0, shin)
+             + light(n, v, normalize(u_fill_dir), u_fill_col, diff, f0, shin);
+    float up = 0.5 + 0.5 * dot(n, UP);
+    col += diff * mix(u_ground, u_sky, up);
+    vec3 r = reflect(-v, n);
+    float sky = smoothstep(-0.3 - u_roughness, 0.3 + u_roughness, dot(r, UP));
+    vec3 env = mix(u_ground, u_sky * 2.0, sky);
+    vec3 fr = f0 + (1.0 - f0) * pow(1.0 - max(dot(n, v), 0.0), 5.0) * (1.0 - u_roughness);
+    col += fr * env * (1.0 - 0.6 * u_roughness);
+    f_color = vec4(pow(clamp(col, 0.0, 1.0), vec3(1.0 / 2.2)), 1.0);
+}
+"""
+
+_GEOMETRY = """
+#version 330
+uniform vec3 u_cam;
+uniform vec3 u_axis;        // camera optical axis in the world
+uniform float u_index;      // item index + 1 (0 = background)
+in vec3 v_world;
+in vec3 v_normal;
+out vec2 f_out;
+void main() {
+    f_out = vec2(dot(v_world - u_cam, u_axis), u_index);
+}
+"""
+
+
+def gl_projection(K: np.ndarray, width: int, height: int, near: float = NEAR, far: float = FAR) -> np.ndarray:
+    """(4, 4) camera-frame -> GL clip matrix whose window coordinates are the pixels (u, v) of K.
+
+    x_ndc = 2 u / W - 1 and y_ndc = 2 v / H - 1 (no y flip: GL row j is image row j on read-back);
+    depth z in [near, far] maps to z_ndc in [-1, 1].
+    """
+    fx, s, cx = K[0]
+    fy, cy = K[1, 1], K[1, 2]
+    P = np.zeros((4, 4))
+    P[0] = [2 * fx / width, 2 * s / width, 2 * cx / width - 1, 0]
+    P[1] = [0, 2 * fy / height, 2 * cy / height - 1, 0]
+    P[2] = [0, 0, (far + near) / (far - near), -2 * far * near / (far - near)]
+    P[3] = [0, 0, 1, 0]
+    return P
+
+
+def view_projection(camera: Camera, near: float = NEAR, far: float = FAR) -> np.ndarray:
+    """(4, 4) world -> clip: translate by -C (camera axes are the world axes, SPEC §1), then K."""
+    V = np.eye(4)
+    V[:3, 3] = -np.asarray(camera.C, float)
+    return gl_projection(np.asarray(camera.K, float), camera.width, camera.height, near, far) @ V
+
+
+def vertex_data(mesh) -> np.ndarray:
+    """Un-indexed triangle soup (F * 3, 6) float32: position and normal per corner.
+
+    Smooth vertex normals where the surface is smooth; a face keeps its own normal at creases sharper
+    than SMOOTH_ANGLE_DEG (tubes look round, cut ends and pedal cages stay crisp).
+    """
+    faces = np.asarray(mesh.faces)
+    pos = np.asarray(mesh.vertices, float)[faces]  # (F, 3, 3)
+    fn = np.asarray(mesh.face_normals, float)  # (F, 3)
+    vn = np.asarray(mesh.vertex_normals, float)[faces]  # (F, 3, 3)
+    smooth = np.einsum("fcd,fd->fc", vn, fn) > np.cos(np.deg2rad(SMOOTH_ANGLE_DEG))  # (F, 3)
+    nrm = np.where(smooth[..., None], vn, fn[:, None, :])
+    return np.concatenate([pos, nrm], -1).reshape(-1, 6).astype(np.float32)
+
+
+def srgb_to_linear(c) -> np.ndarray:
+    c = np.clip(np.asarray(c, float), 0.0, 1.0)
+    return np.where(c <= 0.04045, c / 12.92, ((c + 0.055) / 1.055) ** 2.4)
+
+
+class GpuMesh:
+    """A mesh's triangle soup in a GPU buffer, with one vertex array per pass."""
+
+    def __init__(self, renderer: Renderer, mesh):
+        data = vertex_data(mesh)
+        self._renderer = renderer
+        self._ctx = renderer.ctx
+        self.num_vertices = len(data)
+        self.vbo = self._ctx.buffer(data.tobytes())
+        fmt = [(self.vbo, "3f 3f", "in_pos", "in_normal")]
+        self.vao_shade = self._ctx.vertex_array(renderer.shade_prog, fmt)
+        self.vao_geom = self._ctx.vertex_array(renderer.geom_prog, [(self.vbo, "3f 12x", "in_pos")])
+
+    def update(self, mesh) -> None:
+        """Replace the vertices (same triangle count: written in place; else a new buffer)."""
+        data = vertex_data(mesh)
+        if len(data) == self.num_vertices:
+            self.vbo.write(data.tobytes())
+            return
+        self.release()
+        self.__init__(self._renderer, mesh)
+
+    def release(self) -> None:
+        for o in (self.vao_shade, self.vao_geom, self.vbo):
+            o.release()
+
+
+@dataclass
+class DrawItem:
+    """One mesh placed in the world for one frame."""
+
+    mesh: GpuMesh
+    model: np.ndarray  # (4, 4) mesh frame -> world
+    material: object  # .color (sRGB 3), .metallic, .roughness (assets.materials.Material)
+
+
+@dataclass
+class RenderResult:
+    """One rendered frame."""
+
+    rgba: np.ndarray  # (H, W, 4) uint8, straight (not premultiplied) alpha, transparent background
+    depth: np.ndarray  # (H, W) float32 camera depth Z - C_z in metres; inf where nothing is seen
+    index: np.ndarray  # (H, W) int32 index into the frame's items of the surface seen; -1 = background
+
+
+def create_context():
+    """A headless OpenGL 3.3+ context over EGL; a Bike8dError naming the system packages when absent."""
+    import moderngl
+
+    try:
+        return moderngl.create_standalone_context(require=330, backend="egl")
+    except Exception as e:  # noqa: BLE001 - any driver failure gets the same advice
+        raise Bike8dError(
+            f"cannot create an OpenGL context over EGL ({e}); install the system packages "
+            f"'{SYSTEM_PACKAGES}' (Debian/Ubuntu: apt-get install {SYSTEM_PACKAGES}) or run scripts/setup.sh"
+        ) from None
+
+
+class Renderer:
+    """Render DrawItems through `camera` into an RGBA image, metric depth and an item-index map.
+
+    Args:
+        camera: intrinsics, centre and image size (SPEC camera by default).
+        samples: MSAA samples for the colour pass (1 disables anti-aliasing; clamped to the driver's max).
+    """
+
+    def __init__(self, camera: Camera | None = None, samples: int = DEFAULT_SAMPLES):
+        self.camera = camera or Camera.default()
+        self.ctx = create_context()
+        ctx = self.ctx
+        self.samples = max(1, min(int(samples), ctx.max_samples)) if samples > 1 else 0
+        self.shade_prog = ctx.program(vertex_shader=_VERTEX, fragment_shader=_SHADE)
+        self.geom_prog = ctx.program(vertex_shader=_VERTEX, fragment_shader=_GEOMETRY)
+        size = (self.camera.width, self.camera.height)
+        self._fbo_ms = ctx.framebuffer(
+            color_attachments=[ctx.renderbuffer(size, 4, samples=self.samples)],
+            depth_attachment=ctx.depth_renderbuffer(size, samples=self.samples),
+        )
+        self._fbo_rgba = ctx.framebuffer(color_attachments=[ctx.renderbuffer(size, 4)])
+        self._fbo_geom = ctx.framebuffer(
+            color_attachments=[ctx.renderbuffer(size, 2, dtype="f4")],
+            depth_attachment=ctx.depth_renderbuffer(size),
+        )
+        self._viewproj = view_projection(self.camera)
+        C = np.asarray(self.camera.C, float)
+        for prog in (self.shade_prog, self.geom_prog):
+            prog["u_viewproj"].write(self._viewproj.T.astype("f4").tobytes())
+            prog["u_cam"].value = tuple(C)
+        self.geom_prog["u_axis"].value = (0.0, 0.0, 1.0)
+
+    def upload(self, mesh) -> GpuMesh:
+        """Copy a trimesh.Trimesh (its own frame) to the GPU once; place it per frame with DrawItem.model."""
+        return GpuMesh(self, mesh)
+
+    def render(self, items: Sequence[DrawItem], lighting: Lighting | None = None) -> RenderResult:
+        """Draw the items; returns the RGBA image, the depth map and the item-index map (row 0 = top)."""
+        import moderngl
+
+        lighting = lighting or Lighting()
+        ctx = self.ctx
+        ctx.enable(moderngl.DEPTH_TEST)
+        ctx.disable(moderngl.CULL_FACE)
+        sp, gp = self.shade_prog, self.geom_prog
+        for name in ("key_dir", "key_color", "fill_dir", "fill_color"):
+            sp[f"u_{name.replace('color', 'col')}"].value = tuple(getattr(lighting, name))
+        sp["u_sky"].value = tuple(lighting.sky_color)
+        sp["u_ground"].value = tuple(lighting.ground_color)
+        models = [np.asarray(it.model, float).T.astype("f4").tobytes() for it in items]
+
+        self._fbo_ms.use()
+        self._fbo_ms.clear(0.0, 0.0, 0.0, 0.0, depth=1.0)
+        for it, m in zip(items, models):
+            mat = it.material
+            sp["u_model"].write(m)
+            sp["u_albedo"].value = tuple(srgb_to_linear(mat.color))
+            sp["u_metallic"].value = float(mat.metallic)
+            sp["u_roughness"].value = float(mat.roughness)
+            it.mesh.vao_shade.render(moderngl.TRIANGLES)
+        ctx.copy_framebuffer(self._fbo_rgba, self._fbo_ms)  # MSAA resolve
+
+        self._fbo_geom.use()
+        self._fbo_geom.clear(0.0, 0.0, 0.0, 0.0, depth=1.0)
+        for k, (it, m) in enumerate(zip(items, models)):
+            gp["u_model"].write(m)
+            gp["u_index"].value = float(k + 1)
+            it.mesh.vao_geom.render(moderngl.TRIANGLES)
+
+        W, H = self.camera.width, self.camera.height
+        rgba = np.frombuffer(self._fbo_rgba.read(components=4), np.uint8).reshape(H, W, 4)
+        geom = np.frombuffer(self._fbo_geom.read(components=2, dtype="f4"), np.float32).reshape(H, W, 2)
+        index = geom[..., 1].astype(np.int32) - 1
+        depth = np.where(index >= 0, geom[..., 0], np.inf).astype(np.float32)
+        return RenderResult(rgba=_unpremultiply(rgba), depth=depth, index=index)
+
+    def release(self) -> None:
+        self.ctx.release()
+
+
+def _unpremultiply(rgba: np.ndarray) -> np.ndarray:
+    """MSAA resolve averages in the transparent background: divide colour by coverage on edge pixels."""
+    out = rgba.copy()
+    a = rgba[..., 3]
+    edge = (a > 0) & (a < 255)  # (H, W); interior pixels are already straight colour
+    ae = a[edge].astype(np.float32)[:, None]  # (E, 1)
+    out[edge, :3] = np.clip(np.rint(rgba[edge, :3] * (255.0 / ae)), 0, 255).astype(np.uint8)
+    return out

@@ -1,0 +1,158 @@
+"""`bike8d synth`: SPEC §5 fields, determinism over workers and shards, resume, refusal, merge."""
+
+import json
+import os
+
+import numpy as np
+import pytest
+from PIL import Image
+
+from bike8d.cli import build_parser
+from bike8d.data import synth
+from bike8d.data.coco import load_dataset
+from bike8d.data.synth import SynthConfig, synthesize
+from bike8d.errors import Bike8dError
+from bike8d.geometry.camera import project
+from bike8d.kinematics.articulation import repose
+
+BIKES = ("road-1", "city-1")
+NUM = 6
+
+
+def _cfg(out, **kw):
+    args = dict(out=str(out), num=NUM, seed=3, rider_fraction=0.5, bikes=BIKES, size=64, progress=False)
+    args.update(kw)
+    return SynthConfig(**args)
+
+
+def _annotations(out):
+    with open(os.path.join(out, "annotations.json")) as f:
+        return json.load(f)
+
+
+def _pixels(out):
+    folder = os.path.join(out, "images")
+    return [np.asarray(Image.open(os.path.join(folder, n))) for n in sorted(os.listdir(folder))]
+
+
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory):
+    out = tmp_path_factory.mktemp("ref") / "ds"
+    synthesize(_cfg(out))
+    return str(out)
+
+
+def test_dataset_fields_match_spec(reference):
+    ann = _annotations(reference)
+    cat = ann["categories"][0]
+    assert len(cat["keypoints"]) == 11 and min(min(e) for e in cat["skeleton"]) == 1
+    ds = load_dataset(reference, require_3d=True)
+    assert len(ds.samples) == NUM and ds.has_3d
+    for s, a in zip(ds.samples, ann["annotations"]):
+        np.testing.assert_allclose(s.keypoints_3d, repose(s.keypoints_3d_canonical, s.pose8d), atol=1e-6)
+        vis = s.keypoints[:, 2]
+        uv = project(s.keypoints_3d, s.K, s.C)
+        np.testing.assert_allclose(s.keypoints[vis > 0, :2], uv[vis > 0], atol=1e-3)
+        assert a["num_keypoints"] == int((vis > 0).sum()) and s.bike_id in BIKES
+        rgba = np.asarray(Image.open(s.file_name))
+        assert rgba.shape == (64, 64, 4)
+        ys, xs = np.nonzero(rgba[..., 3] >= 128)
+        assert list(s.bbox) == [xs.min(), ys.min(), xs.max() + 1 - xs.min(), ys.max() + 1 - ys.min()]
+    assert {a["split"] for a in ann["annotations"]} == {"train", "val"}
+    riders = [a["rider_id"] for a in ann["annotations"]]
+    assert any(riders) and not all(riders)
+
+
+def test_same_frames_whatever_shards(reference, tmp_path):
+    out = tmp_path / "sharded"
+    synthesize(_cfg(out, shard=(1, 2)))
+    assert not (out / "annotations.json").exists()  # half the frames: waits for the other shard
+    with pytest.raises(Bike8dError, match="not rendered yet"):
+        synthesize(_cfg(out, merge=True))
+    synthesize(_cfg(out, shard=(0, 2)))  # the last shard assembles the file
+    assert _annotations(out)["annotations"] == _annotations(reference)["annotations"]
+    assert all(np.array_equal(a, b) for a, b in zip(_pixels(out), _pixels(reference)))
+
+
+@pytest.mark.slow
+def test_same_frames_whatever_workers(reference, tmp_path):
+    out = tmp_path / "workers"
+    synthesize(_cfg(out, workers=2))
+    assert _annotations(out)["annotations"] == _annotations(reference)["annotations"]
+    assert all(np.array_equal(a, b) for a, b in zip(_pixels(out), _pixels(reference)))
+
+
+def test_resume_after_interruption(reference, tmp_path, monkeypatch):
+    out = tmp_path / "resumed"
+    real, calls = synth.write_frame, []
+
+    def dying(scene, o, content, i):
+        if len(calls) == 3:
+            raise KeyboardInterrupt  # killed while rendering the 4th frame
+        calls.append(i)
+        real(scene, o, content, i)
+
+    monkeypatch.setattr(synth, "write_frame", dying)
+    with pytest.raises(KeyboardInterrupt):
+        synthesize(_cfg(out))
+    assert not (out / "annotations.json").exists() and len(os.listdir(out / "frames")) == 3
+    calls.clear()
+    monkeypatch.setattr(synth, "write_frame", lambda *a: (calls.append(a[3]), real(*a)))
+    synthesize(_cfg(out))
+    assert calls == [3, 4, 5]  # only the missing frames
+    assert _annotations(out)["annotations"] == _annotations(reference)["annotations"]
+    calls.clear()
+    synthesize(_cfg(out))  # complete: nothing to do
+    assert calls == []
+
+
+def test_refuses_foreign_or_different_folders(reference, tmp_path):
+    foreign = tmp_path / "foreign"
+    foreign.mkdir()
+    (foreign / "notes.txt").write_text("mine")
+    with pytest.raises(Bike8dError, match="not a bike8d synth output.*--overwrite"):
+        synthesize(_cfg(foreign))
+    with pytest.raises(Bike8dError, match="only bike8d dataset files"):
+        synthesize(_cfg(foreign, overwrite=True))
+    assert (foreign / "notes.txt").read_text() == "mine"
+    with pytest.raises(Bike8dError, match="settings differ.*seed"):
+        synthesize(_cfg(reference, seed=4))
+
+
+def test_overwrite_replaces_a_previous_dataset(tmp_path):
+    out = tmp_path / "ds"
+    synthesize(_cfg(out, num=2, seed=1, rider_fraction=0.0))
+    synthesize(_cfg(out, num=2, seed=2, rider_fraction=0.0, overwrite=True))
+    assert _annotations(out)["info"]["settings"]["seed"] == 2 and len(os.listdir(out / "images")) == 2
+
+
+def test_cli_parsing_and_errors(tmp_path):
+    p = build_parser()
+    a = p.parse_args(["synth", "--out", str(tmp_path), "--num", "4", "--shard", "1/3",
+                      "--bikes", "road-1,city-1"])
+    cfg = SynthConfig.from_cli(a)
+    assert cfg.shard == (1, 3) and cfg.bikes == BIKES
+    for bad, msg in ((["--shard", "3/3"], "--shard"), (["--shard", "x"], "--shard"),
+                     (["--rider-fraction", "2"], "--rider-fraction"), (["--num", "0"], "--num")):
+        a = p.parse_args(["synth", "--out", str(tmp_path), "--num", "4", *bad])
+        with pytest.raises(Bike8dError, match=msg):
+            SynthConfig.from_cli(a)
+
+
+def test_paper_preset_plan():
+    content = _cfg("unused", num=None, preset="paper", bikes=None).content()
+    assert content["num"] == 23 * 2500 + 14400 + 4500 and len(content["bikes"]) == 23
+    assert len(content["riders"]) == 9 and content["preset_groups"] == [2500, 14400, 4500]
+    p0, p_last_plain = synth.plan_frame(content, 0), synth.plan_frame(content, 23 * 2500 - 1)
+    assert p0.rider is None and p0.bike == content["bikes"][0] and p_last_plain.bike == content["bikes"][-1]
+    assert synth.plan_frame(content, 23 * 2500).split == "train"
+    assert synth.plan_frame(content, 76399).split == "val"
+
+
+def test_split_by_bike_holds_out_whole_bicycles():
+    content = _cfg("unused", split_by="bike", rider_fraction=0.0).content()
+    splits = {}
+    for i in range(40):
+        p = synth.plan_frame(content, i)
+        splits.setdefault(p.bike, set()).add(p.split)
+    assert all(len(s) == 1 for s in splits.values()) and {"train", "val"} == set().union(*splits.values())
