@@ -5,7 +5,7 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 PY=${PYTHON:-python3}
-EGL_PKGS="libegl1 libegl-mesa0 libgl1-mesa-dri libgles2"
+EGL_PKGS="libegl1 libegl-mesa0 libgl1-mesa-dri libgbm1"
 
 missing=""
 for p in $EGL_PKGS; do dpkg -s "$p" >/dev/null 2>&1 || missing="$missing $p"; done
