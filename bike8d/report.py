@@ -23,6 +23,7 @@ from bike8d.kinematics.keypoints import NUM_KEYPOINTS, SKELETON
 from bike8d.kinematics.pose import PARAMS, ROTATION, TRANSLATION
 from bike8d.losses import ABLATIONS, TERMS
 from bike8d.metrics import evaluate
+from bike8d.metrics.evaluate_files import read_json
 
 log = logging.getLogger(__name__)
 
@@ -62,16 +63,6 @@ class Method:
 
 def _fmt(v, digits: int) -> str:
     return "–" if v is None or (isinstance(v, float) and math.isnan(v)) else f"{v:.{digits}f}"
-
-
-def _read_json(path: str, what: str):
-    try:
-        with open(path) as f:
-            return json.load(f)
-    except FileNotFoundError:
-        raise Bike8dError(f"{what}: {path} does not exist") from None
-    except json.JSONDecodeError as e:
-        raise Bike8dError(f"{what}: {path} is not valid JSON ({e})") from None
 
 
 # --- tables -------------------------------------------------------------------------------------------
@@ -353,15 +344,15 @@ def write_report(out_dir: str, gt_path: str, methods: list[Method], *, log_dir: 
         real: [(method, real annotations.json, predictions.json)] for Table 3's real rows.
     """
     os.makedirs(out_dir, exist_ok=True)
-    gt = _read_json(gt_path, "ground truth")
+    gt = read_json(gt_path, "ground truth")
     data_root = os.path.dirname(os.path.abspath(gt_path))
     rows = []
     for m in methods:
-        m.evaluation = evaluate(gt, _read_json(m.predictions, m.name), split, pred_source=m.predictions)
+        m.evaluation = evaluate(gt, read_json(m.predictions, m.name), split, pred_source=m.predictions)
         rows.append((m.name, m.evaluation.metrics, m.is_articulated))
     main = methods[0]
     figs = {
-        "qualitative": figure_qualitative(gt, data_root, _read_json(main.predictions, main.name),
+        "qualitative": figure_qualitative(gt, data_root, read_json(main.predictions, main.name),
                                           os.path.join(out_dir, "qualitative.png")),
         "histograms": figure_histograms(main.evaluation.per_sample, os.path.join(out_dir, "histograms.png"),
                                         main.name),
@@ -374,7 +365,7 @@ def write_report(out_dir: str, gt_path: str, methods: list[Method], *, log_dir: 
     ar2d_rows = [(n, "synthetic val", "Proj(κ3D, P)", m["ar2d"]["image"]) for n, m, _ in rows]
     ar2d_rows += [(n, "synthetic val", "H_b(Proj(κ3D, P))", m["ar2d"]["crop"]) for n, m, _ in rows]
     for name, real_gt, real_pred in real or []:
-        ev = evaluate(_read_json(real_gt, "real ground truth"), _read_json(real_pred, name), "all")
+        ev = evaluate(read_json(real_gt, "real ground truth"), read_json(real_pred, name), "all")
         ar2d_rows.append((name, f"real ({os.path.basename(os.path.dirname(real_gt))})", "Proj(κ3D, P)",
                           ev.metrics["ar2d"]["image"]))
     n = rows[0][1]["n"]

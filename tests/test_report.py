@@ -31,7 +31,8 @@ def make_set(root, n=12, seed=0):
         x0, y0 = uv.min(0)
         x1, y1 = uv.max(0)
         Image.new("RGBA", (128, 128), (200, 30, 30, 255)).save(root / f"{i}.png")
-        images.append({"id": i, "file_name": f"{i}.png", "width": 128, "height": 128, "camera": cam.to_json()})
+        images.append({"id": i, "file_name": f"{i}.png", "width": 128, "height": 128,
+                       "camera": cam.to_json()})
         kp = np.c_[uv, np.full(11, 2.0)]
         anns.append({"id": i, "image_id": i, "category_id": 1, "bbox": [x0, y0, x1 - x0, y1 - y0],
                      "area": 1.0, "iscrowd": 0, "num_keypoints": 11, "keypoints": kp.ravel().tolist(),
@@ -77,6 +78,6 @@ def test_missing_predictions_file_is_named(tmp_path):
     make_set(tmp_path, n=4)
     from bike8d.errors import Bike8dError
 
-    with pytest.raises(Bike8dError, match="nope.json does not exist"):
+    with pytest.raises(Bike8dError, match="nope.json: no such file"):
         write_report(str(tmp_path / "r"), str(tmp_path / "annotations.json"),
                      [Method("x", str(tmp_path / "nope.json"))])
