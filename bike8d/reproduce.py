@@ -31,6 +31,7 @@ class Recipe:
     name: str
     synth_args: tuple[str, ...]  # arguments of `bike8d synth` besides --out
     config: str  # a file in configs/
+    train_overrides: tuple[str, ...] = ()  # `bike8d train --set` items
     baseline_sigma: float = 2.0
 
 
@@ -98,8 +99,9 @@ def reproduce(scale: str, work: str) -> str:
 
     stages.run("synth", lambda: _run(["synth", "--out", data, *recipe.synth_args]))
     resume = ["--resume"] if os.path.isdir(run_dir) and os.listdir(run_dir) else []
+    sets = [a for kv in recipe.train_overrides for a in ("--set", kv)]
     stages.run("train", lambda: _run(["train", "--config", config_path(recipe.config), "--data", data,
-                                      "--out", run_dir, *resume]))
+                                      "--out", run_dir, *resume, *sets]))
     stages.run("evaluate", lambda: _run(["evaluate", "--checkpoint", run_dir, "--data", data,
                                          "--out", eval_dir]))
     stages.run("baseline", lambda: _run(["baseline", "--data", data, "--out", base, "--sigma",

@@ -1,0 +1,34 @@
+"""`bike8d reproduce` end to end on a tiny recipe: every stage runs, the report names itself, it resumes."""
+
+import os
+
+import pytest
+
+from bike8d import reproduce as rp
+
+
+@pytest.mark.slow
+def test_reproduce_tiny_end_to_end_and_resume(tmp_path, monkeypatch):
+    tiny = rp.Recipe("quick", ("--num", "40", "--seed", "3", "--rider-fraction", "0.25", "--size", "128"),
+                     "quick.yaml", train_overrides=("train.epochs=1", "train.progress=false",
+                                                    "train.batch_size=8", "train.num_workers=0"))
+    monkeypatch.setitem(rp.RECIPES, "quick", tiny)
+    work = str(tmp_path / "work")
+    path = rp.reproduce("quick", work)
+    assert path == os.path.join(work, "report", "report.md")
+    text = open(path).read()
+    assert "Table 1" in text and "rigid template + PnP" in text
+    for stage in ("synth", "train", "evaluate", "baseline", "report"):
+        assert os.path.exists(os.path.join(work, ".stages", f"{stage}.done"))
+    # A re-run skips every finished stage: the report is not rewritten.
+    before = os.stat(path).st_mtime_ns
+    assert rp.reproduce("quick", work) == path
+    assert os.stat(path).st_mtime_ns == before
+
+
+def test_configs_are_found():
+    assert rp.config_path("quick.yaml").endswith(os.path.join("configs", "quick.yaml"))
+    from bike8d.errors import Bike8dError
+
+    with pytest.raises(Bike8dError, match="nope.yaml"):
+        rp.config_path("nope.yaml")
