@@ -19,7 +19,7 @@ from bike8d.errors import Bike8dError
 from bike8d.geometry.box3d import box_corners, make_box
 from bike8d.geometry.camera import project
 from bike8d.geometry.rotation import euler_xyz_to_matrix
-from bike8d.kinematics.keypoints import NUM_KEYPOINTS, SKELETON
+from bike8d.kinematics.keypoints import GROUND, NUM_KEYPOINTS, SKELETON
 from bike8d.kinematics.pose import PARAMS, ROTATION, TRANSLATION
 from bike8d.losses import ABLATIONS, TERMS
 from bike8d.metrics import evaluate
@@ -223,11 +223,16 @@ def figure_qualitative(gt: dict, data_root: str, preds: list[dict], out_png: str
             uv = np.asarray(project(np.stack([base, tip]), K, C))
             arrow = {"arrowstyle": "->", "color": color, "lw": 1.5}
             ax.annotate("", xy=uv[1], xytext=uv[0], arrowprops=arrow)
-        ax.set_xlim(0, im["width"])
-        ax.set_ylim(im["height"], 0)
+        x, y, w, h = a["bbox"]  # zoom on the box (square, 30 % margin), as the paper's figure
+        half = 0.65 * max(w, h)
+        ax.set_xlim(x + w / 2 - half, x + w / 2 + half)
+        ax.set_ylim(y + h / 2 + half, y + h / 2 - half)
         ax.set_axis_off()
         ax.set_title(f"image {pr['image_id']} ({a.get('bike_id', '')})", fontsize=7)
         k3g = np.asarray(a["keypoints_3d"], float) if "keypoints_3d" in a else None
+        # Shapes compared in place: each set centred on its own ground keypoint (translation removed).
+        k3e = k3e - k3e[GROUND]
+        k3g = None if k3g is None else k3g - k3g[GROUND]
         # front: x-y (looking along +z), top: x-z, side: z-y. World Y is down, so flip it for viewing.
         for ax, (i, j, title) in zip(row[1:], ((0, 1, "front"), (0, 2, "top"), (2, 1, "side"))):
             for kps, color in ((k3g, "0.6"), (k3e, "blue")):
@@ -395,7 +400,8 @@ def write_report(out_dir: str, gt_path: str, methods: list[Method], *, log_dir: 
     md += ["## Figures", ""]
     captions = {"qualitative": "2D keypoints (ground truth blue, predicted red), 3D boxes (ground truth "
                                "dashed green, estimate red), heading arrows; lifted 3D keypoints from front, "
-                               "top and side (predicted blue, ground truth grey).",
+                               "top and side, each centred on its ground keypoint (predicted blue, "
+                               "ground truth grey).",
                 "histograms": "Absolute error per parameter.",
                 "error_vs": "Absolute errors against distance (t_z) and yaw (θY): points and binned means.",
                 "training_curves": "Loss terms and validation metrics during training."}
