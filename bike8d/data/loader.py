@@ -1,0 +1,262 @@
+"""torch Datasets for training and evaluation: synthetic (composited at load time) and real (2D only).
+
+Items are dicts of tensors (collated by torch's default collate):
+    crop (3, S, S) uint8        the crop I_b (SPEC §4) of the composited image
+    image (3, F, F) uint8       the full image I resized to F x F for the translation branch
+    box_info (4,)               CLIFF box numbers (geometry.box_info)
+    box (4,)                    the box [x, y, w, h] on the image, pixels
+    kp2d (11, 2), vis (11,)     keypoints in normalised crop coordinates and their visibility
+    K (3, 3), C (3,)            camera
+    pose (8,), canonical (11, 3), keypoints_3d (11, 3)   synthetic only (zeros on real items)
+    index ()                    the sample's index in its list
+Samples are addressed as (index, seed): every random choice of an item (background, appearance
+augmentation, flip) comes from np.random.default_rng(seed), so data order and augmentation are
+reproducible whatever the number of workers, and a resumed run sees the same batches.
+"""
+
+from __future__ import annotations
+
+import os
+
+import cv2
+import numpy as np
+import torch
+from PIL import Image
+
+from bike8d.errors import Bike8dError
+from bike8d.geometry.crop import box_info, crop_points, normalise_crop, warp_crop
+from bike8d.kinematics.keypoints import FLIP_PERMUTATION, NUM_KEYPOINTS
+
+# OpenCV's own pthreads pool, left at its default (all cores), keeps spinning between calls and slowed the
+# torch training step ~50x (45 ms -> 2-5 s) on this 2-core machine. Data parallelism comes from DataLoader
+# workers instead.
+cv2.setNumThreads(1)
+
+# These import the synth helper's modules lazily so the loader can be imported (and unit-tested) alone.
+
+
+def _coco():
+    from bike8d.data import coco
+
+    return coco
+
+
+def _composite():
+    from bike8d.data import composite
+
+    return composite
+
+
+def check_samples(samples, root: str, *, synthetic: bool) -> None:
+    """Bike8dError naming the dataset file and field for samples the loader cannot use."""
+    where = os.path.join(root, "annotations.json")
+    if not samples:
+        raise Bike8dError(f"{where}: no samples")
+    for s in samples:
+        kp = np.asarray(s.keypoints)
+        if kp.shape != (NUM_KEYPOINTS, 3):
+            raise Bike8dError(
+                f"{where}: image_id {s.image_id}: keypoints has shape {kp.shape}, "
+                f"expected {NUM_KEYPOINTS} keypoints x (u, v, vis) = {(NUM_KEYPOINTS, 3)}"
+            )
+        if synthetic:
+            for name in ("pose8d", "keypoints_3d", "keypoints_3d_canonical"):
+                if getattr(s, name, None) is None:
+                    raise Bike8dError(
+                        f"{where}: image_id {s.image_id} has no {name}; a synthetic training "
+                        "set needs the 3D fields (SPEC §5) - pass 2D-only sets as --real"
+                    )
+        if not os.path.isfile(s.file_name):
+            raise Bike8dError(f"{where}: image_id {s.image_id}: image file {s.file_name} not found")
+
+
+def kappa_mu(samples) -> np.ndarray:
+    """Mean canonical keypoints of the distinct training bicycles (by bike_id, else per sample): (11, 3)."""
+    per_bike: dict = {}
+    for i, s in enumerate(samples):
+        key = s.bike_id if s.bike_id is not None else f"#{i}"
+        per_bike.setdefault(key, np.asarray(s.keypoints_3d_canonical, float))
+    return np.mean(np.stack(list(per_bike.values())), 0)
+
+
+def _read(path: str, mode: str) -> np.ndarray:
+    try:
+        with Image.open(path) as im:
+            return np.asarray(im.convert(mode))
+    except (OSError, ValueError) as e:
+        raise Bike8dError(f"image {path}: cannot be read ({e})") from None
+
+
+def _targets(sample, W: int, H: int, crop_size: int, flip: bool) -> dict:
+    """Everything but the pixels: box numbers, crop keypoints, camera, 3D fields (zeros on real samples)."""
+    box = np.asarray(sample.bbox, np.float64).copy()
+    kp = np.asarray(sample.keypoints, np.float64).copy()  # (11, 3)
+    if flip:
+        box[0] = W - box[0] - box[2]
+        seen = kp[:, 2] > 0
+        kp[seen, 0] = W - kp[seen, 0]
+        kp = kp[list(FLIP_PERMUTATION)]
+    kp2d = normalise_crop(crop_points(kp[:, :2], box, crop_size), crop_size)  # (11, 2)
+    kp2d[kp[:, 2] <= 0] = 0.0
+    zeros3 = np.zeros((NUM_KEYPOINTS, 3), np.float32)
+    item = {
+        "box_info": torch.from_numpy(box_info(box, float(W), float(H)).astype(np.float32)),
+        "box": torch.from_numpy(box.astype(np.float32)),
+        "kp2d": torch.from_numpy(kp2d.astype(np.float32)),
+        "vis": torch.from_numpy(kp[:, 2].astype(np.float32)),
+        "K": torch.from_numpy(np.asarray(sample.K, np.float32)),
+        "C": torch.from_numpy(np.asarray(sample.C, np.float32)),
+        "pose": torch.zeros(8),
+        "canonical": torch.from_numpy(zeros3),
+        "keypoints_3d": torch.from_numpy(zeros3.copy()),
+    }
+    if getattr(sample, "pose8d", None) is not None and not flip:
+        item["pose"] = torch.from_numpy(np.asarray(sample.pose8d, np.float32))
+        item["canonical"] = torch.from_numpy(np.asarray(sample.keypoints_3d_canonical, np.float32))
+        item["keypoints_3d"] = torch.from_numpy(np.asarray(sample.keypoints_3d, np.float32))
+    return item
+
+
+def _chw(a: np.ndarray) -> torch.Tensor:
+    return torch.from_numpy(np.ascontiguousarray(a.transpose(2, 0, 1)))
+
+
+def make_item(rgb: np.ndarray, sample, crop_size: int, image_size: int, flip: bool = False) -> dict:
+    """Crop, resize and pack one (image, annotation); optional horizontal flip (swaps L/R keypoints)."""
+    H, W = rgb.shape[:2]
+    if flip:
+        rgb = np.ascontiguousarray(rgb[:, ::-1])
+    item = _targets(sample, W, H, crop_size, flip)
+    item["crop"] = _chw(warp_crop(rgb, item["box"].double().numpy(), crop_size))  # (3, S, S)
+    item["image"] = _chw(cv2.resize(rgb, (image_size, image_size), interpolation=cv2.INTER_AREA))  # (3, F, F)
+    return item
+
+
+class SyntheticDataset(torch.utils.data.Dataset):
+    """Synthetic RGBA renders composited onto backgrounds at load time, UV rotation on the foreground only.
+
+    augment=False (validation): background from the item's seed, no appearance change.
+    The render is cropped and resized first and composited in the (small) network input spaces, so the
+    cost does not grow with the render size. Speed options (CPU training):
+    - background_scale: backgrounds are drawn at this fraction of the image size (the crop samples them
+      with the box scaled alike); 0.5 is 4x cheaper for the smooth procedural ones.
+    - cache: keep every foreground's crop and resized image in memory (built once, ~S^2 + F^2 x 4 bytes
+      a sample; shared with forked DataLoader workers), so no PNG is decoded after the first pass.
+    - background_bank: draw this many backgrounds once (seeded) and pick one (randomly mirrored) per
+      item, instead of a fresh one each time.
+    """
+
+    def __init__(
+        self,
+        samples,
+        root: str,
+        crop_size: int,
+        image_size: int,
+        backgrounds: str | None = None,
+        augment: bool = True,
+        augment_p: float = 0.25,
+        augment_degrees: float = 30.0,
+        background_scale: float = 1.0,
+        cache: bool = False,
+        background_bank: int = 0,
+        bank_seed: int = 0,
+    ):
+        check_samples(samples, root, synthetic=True)
+        self.samples, self.crop_size, self.image_size = list(samples), crop_size, image_size
+        self.backgrounds = _composite().Backgrounds(backgrounds)
+        self.augment, self.augment_p, self.augment_degrees = augment, augment_p, augment_degrees
+        self.background_scale = background_scale
+        self._cache: list | None = [self._foreground(i) for i in range(len(self.samples))] if cache else None
+        self._bank: list[np.ndarray] = []
+        if background_bank:
+            W, H = self.samples[0].width, self.samples[0].height
+            bw, bh = self._bg_size(W, H)
+            rng = np.random.default_rng([bank_seed, 424242])
+            self._bank = [self.backgrounds.sample(rng, bw, bh) for _ in range(background_bank)]
+
+    def __len__(self) -> int:
+        return len(self.samples)
+
+    def _bg_size(self, W: int, H: int) -> tuple[int, int]:
+        return max(1, round(W * self.background_scale)), max(1, round(H * self.background_scale))
+
+    def _foreground(self, index: int) -> tuple[np.ndarray, np.ndarray, int, int]:
+        """-> crop (S, S, 4) (alpha 0 outside the image), resized image (F, F, 4), W, H."""
+        s = self.samples[index]
+        rgba = _read(s.file_name, "RGBA")  # (H, W, 4)
+        H, W = rgba.shape[:2]
+        fg_crop = warp_crop(rgba, np.asarray(s.bbox, np.float64), self.crop_size)
+        fg_full = cv2.resize(rgba, (self.image_size, self.image_size), interpolation=cv2.INTER_AREA)
+        return fg_crop, fg_full, W, H
+
+    def _background(self, rng: np.random.Generator, W: int, H: int) -> np.ndarray:
+        bw, bh = self._bg_size(W, H)
+        if self._bank and self._bank[0].shape[:2] == (bh, bw):
+            bg = self._bank[int(rng.integers(len(self._bank)))]
+            return bg[:, ::-1] if rng.random() < 0.5 else bg
+        return self.backgrounds.sample(rng, bw, bh)
+
+    def __getitem__(self, key) -> dict:
+        index, seed = key if isinstance(key, tuple) else (key, key)
+        s = self.samples[index]
+        rng = np.random.default_rng(seed)
+        fg_crop, fg_full, W, H = self._cache[index] if self._cache is not None else self._foreground(index)
+        comp = _composite()
+        item = _targets(s, W, H, self.crop_size, flip=False)
+        box = item["box"].double().numpy()
+        if self.augment and self.augment_p > 0:  # the same draw for both views
+            aug_seed = int(rng.integers(2**63))
+            fg_crop = comp.appearance_augment(
+                fg_crop, np.random.default_rng(aug_seed), p=self.augment_p, max_degrees=self.augment_degrees
+            )
+            fg_full = comp.appearance_augment(
+                fg_full, np.random.default_rng(aug_seed), p=self.augment_p, max_degrees=self.augment_degrees
+            )
+        bg = np.ascontiguousarray(self._background(rng, W, H))  # (bh, bw, 3)
+        k = bg.shape[1] / W  # background pixels per image pixel
+        bg_crop = warp_crop(bg, box * k, self.crop_size)  # zeros outside the image, as the crop
+        bg_full = cv2.resize(bg, (self.image_size, self.image_size), interpolation=cv2.INTER_AREA)
+        item["crop"] = _chw(comp.alpha_blend(fg_crop, bg_crop))  # (3, S, S)
+        item["image"] = _chw(comp.alpha_blend(fg_full, bg_full))  # (3, F, F)
+        item["index"] = torch.tensor(index)
+        return item
+
+
+class RealDataset(torch.utils.data.Dataset):
+    """Real images with 2D keypoints and boxes; horizontal flip with probability flip_p (training)."""
+
+    def __init__(self, samples, root: str, crop_size: int, image_size: int, flip_p: float = 0.5):
+        check_samples(samples, root, synthetic=False)
+        self.samples, self.crop_size, self.image_size, self.flip_p = (
+            list(samples),
+            crop_size,
+            image_size,
+            flip_p,
+        )
+
+    def __len__(self) -> int:
+        return len(self.samples)
+
+    def __getitem__(self, key) -> dict:
+        index, seed = key if isinstance(key, tuple) else (key, key)
+        s = self.samples[index]
+        flip = bool(np.random.default_rng(seed).random() < self.flip_p)
+        item = make_item(_read(s.file_name, "RGB"), s, self.crop_size, self.image_size, flip=flip)
+        item["index"] = torch.tensor(index)
+        return item
+
+
+def load_split(root: str, split: str | None, *, synthetic: bool):
+    """Load a dataset folder's samples of a split (None: all) -> (Dataset, samples)."""
+    ds = _coco().load_dataset(root, require_3d=synthetic)
+    if synthetic and not ds.has_3d:
+        raise Bike8dError(
+            f"{os.path.join(root, 'annotations.json')}: has no 3D fields (pose8d, keypoints_3d, "
+            "...); a synthetic set is needed here (SPEC §5) - pass 2D-only sets as --real"
+        )
+    samples = ds.samples if split is None else ds.split(split)
+    if split is not None and not samples and not synthetic:
+        samples = ds.samples  # real sets may have no split field: use everything
+    if not samples:
+        raise Bike8dError(f"{os.path.join(root, 'annotations.json')}: no samples in split {split!r}")
+    return ds, samples

@@ -1,0 +1,165 @@
+"""`bike8d evaluate`: predict a dataset split with a checkpoint, write predictions.json and metrics.json."""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import tempfile
+from pathlib import Path
+
+import torch
+
+from bike8d.data.loader import RealDataset, SyntheticDataset, load_split
+from bike8d.errors import Bike8dError
+from bike8d.losses import LossConfig, compute_losses
+from bike8d.model.checkpoint import load_model
+from bike8d.predictor import to_predictions
+
+log = logging.getLogger(__name__)
+EVAL_SEED = 1_000_003  # validation backgrounds: seed = EVAL_SEED + sample index (same every time)
+
+
+def write_json_atomic(path: str | os.PathLike, obj) -> None:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "w") as f:
+            json.dump(obj, f)
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.remove(tmp)
+
+
+def eval_dataset(
+    samples, root: str, model_cfg, backgrounds: str | None, synthetic: bool, background_scale: float = 1.0
+):
+    """The deterministic evaluation view of samples (fixed backgrounds, no augmentation or flip)."""
+    if synthetic:
+        return SyntheticDataset(
+            samples,
+            root,
+            model_cfg.crop_size,
+            model_cfg.image_size,
+            backgrounds,
+            augment=False,
+            background_scale=background_scale,
+        )
+    return RealDataset(samples, root, model_cfg.crop_size, model_cfg.image_size, flip_p=0.0)
+
+
+@torch.inference_mode()
+def predict(
+    model,
+    dataset,
+    batch_size: int = 16,
+    device="cpu",
+    loss_cfg: LossConfig | None = None,
+    num_workers: int = 0,
+    synthetic: bool = True,
+    channels_last: bool = False,
+):
+    """Predict every sample of `dataset` in order. -> (SPEC §6 list, mean loss terms or {})."""
+    model.eval()
+    keys = [
+        [(i, EVAL_SEED + i) for i in range(s, min(s + batch_size, len(dataset)))]
+        for s in range(0, len(dataset), batch_size)
+    ]
+    loader = torch.utils.data.DataLoader(
+        dataset, batch_sampler=keys, num_workers=num_workers, generator=torch.Generator().manual_seed(0)
+    )
+    preds, sums, n = [], {}, 0
+    mf = torch.channels_last if channels_last else torch.contiguous_format
+    for batch in loader:
+        batch = {k: v.to(device) for k, v in batch.items()}
+        out = model(
+            batch["crop"].to(memory_format=mf), batch["image"].to(memory_format=mf), batch["box_info"]
+        )
+        samples = [dataset.samples[int(i)] for i in batch["index"]]
+        preds += to_predictions(
+            out, [s.bbox for s in samples], [s.image_id for s in samples], model.cfg.crop_size
+        )
+        if loss_cfg is not None:
+            terms = compute_losses(
+                out, batch, loss_cfg, model.kappa_mu, model.cfg.delta_scale_m, real=not synthetic
+            )
+            for k, v in terms.items():
+                sums[k] = sums.get(k, 0.0) + float(v) * len(samples)
+        n += len(samples)
+    return preds, {k: v / max(n, 1) for k, v in sums.items()}
+
+
+def ground_truth(root: str) -> dict:
+    path = os.path.join(root, "annotations.json")
+    try:
+        with open(path) as f:
+            return json.load(f)
+    except (OSError, json.JSONDecodeError) as e:
+        raise Bike8dError(f"{path}: cannot be read ({e})") from None
+
+
+def evaluate_checkpoint(checkpoint, data, out, split: str = "val", device: str = "cpu") -> dict:
+    """Predict `split` of dataset `data` with `checkpoint` (file or run folder); write OUT/predictions.json
+    and OUT/metrics.json (SPEC §6, §7). Returns the metrics."""
+    model, meta = load_model(checkpoint, device)
+    train_cfg = meta["config"].get("train", {})
+    ds, samples = load_split(data, split, synthetic=False)
+    synthetic = ds.has_3d
+    dataset = eval_dataset(
+        samples,
+        data,
+        model.cfg,
+        train_cfg.get("backgrounds"),
+        synthetic,
+        train_cfg.get("background_scale", 1.0),
+    )
+    preds, _ = predict(model, dataset, device=device)
+    from bike8d.metrics import compute_metrics
+
+    metrics = compute_metrics(ground_truth(data), preds, split)
+    write_json_atomic(Path(out) / "predictions.json", preds)
+    write_json_atomic(Path(out) / "metrics.json", metrics)
+    log.info("evaluated %d samples of %s (%s) with %s -> %s", len(preds), data, split, meta["path"], out)
+    return metrics
+
+
+def evaluate_from_cli(args) -> None:
+    m = evaluate_checkpoint(args.checkpoint, args.data, args.out, split=args.split)
+    mae = m.get("mae", {})
+    print(f"n={m.get('n')} " + " ".join(f"{k}={v:.3g}" for k, v in mae.items() if isinstance(v, float)))
+    print(f"wrote {Path(args.out) / 'predictions.json'} and {Path(args.out) / 'metrics.json'}")
+
+
+def trivial_predictions(samples, kappa_mu) -> list[dict]:
+    """The trivial predictor: every parameter at its SPEC domain centre, keypoints kappa_mu reposed by it
+    (the reference every trained model must beat)."""
+    import numpy as np
+
+    from bike8d.kinematics.articulation import heading, repose
+    from bike8d.kinematics.pose import DOMAIN_CENTRE, pose_to_dict
+
+    pose = DOMAIN_CENTRE.copy()
+    k3 = np.asarray(repose(np.asarray(kappa_mu, float), pose))
+    h = np.asarray(heading(np.asarray(kappa_mu, float), pose))
+    return [
+        {
+            "image_id": int(s.image_id),
+            "bbox": [float(v) for v in s.bbox],
+            "pose8d": pose_to_dict(pose),
+            "keypoints_3d": k3.tolist(),
+            "heading": h.tolist(),
+        }
+        for s in samples
+    ]
+
+
+def trivial_metrics(data: str, split: str = "val") -> dict:
+    """SPEC §7 metrics of the trivial predictor on a dataset split (kappa_mu from its train split)."""
+    from bike8d.data.loader import kappa_mu
+    from bike8d.metrics import compute_metrics
+
+    _, train_samples = load_split(data, "train", synthetic=True)
+    _, samples = load_split(data, split, synthetic=True)
+    return compute_metrics(ground_truth(data), trivial_predictions(samples, kappa_mu(train_samples)), split)

@@ -1,0 +1,171 @@
+"""The seven loss terms of the paper (all L2 on domain-normalised quantities), one function each.
+
+    L_total = b1 L_R + b2 L_T + b3 L_ps + b4 L_3D + b5 L_2DK + b6 L_2Dcon + b7 L_aux
+
+Normalisation: non-periodic parameters by their SPEC domain ((x - centre) / half-width, so errors are
+in units of the half-domain); periodic angles (theta_y, theta_p, predicted as unit (cos, sin)
+vectors) by the squared chord |u_pred - u_gt|^2 / pi^2, which equals (wrapped error / 180 deg)^2 to
+second order and has no seam; 3D residuals in units of delta_scale_m; 2D keypoints in normalised
+crop coordinates ([-1, 1] across I_b); the box centre in box_info's normalised image coordinates.
+2D terms use only keypoints with vis > 0. A term listed in `disabled` (or with weight 0) is not computed.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import torch
+
+from bike8d.errors import Bike8dError
+from bike8d.geometry.camera import project
+from bike8d.geometry.crop import crop_points, normalise_crop
+from bike8d.kinematics.pose import (
+    DOMAIN_CENTRE,
+    DOMAIN_HALF,
+    T_X,
+    T_Z,
+    THETA_P,
+    THETA_S,
+    THETA_X,
+    THETA_Y,
+    THETA_Z,
+)
+
+TERMS = ("R", "T", "ps", "3D", "2DK", "2Dcon", "aux")
+REAL_TERMS = ("2DK", "aux")  # what a real (2D-only) batch can supervise
+# Ablation rows of the paper's Table 4 and its 6D mode, as `disabled` lists.
+ABLATIONS: dict[str, tuple[str, ...]] = {
+    "full": (),
+    "no_ps": ("ps",),
+    "no_ps_3d": ("ps", "3D"),
+    "no_2dk": ("2DK", "2Dcon"),
+    "6d": ("ps", "3D", "2DK", "2Dcon", "aux"),
+}
+CROP_REF = 512  # any crop size: normalised crop coordinates do not depend on it
+
+
+@dataclass
+class LossConfig:
+    beta_R: float = 1.0  # body rotation
+    beta_T: float = 1.0  # translation
+    beta_ps: float = 2.0  # pedal and steering angles
+    beta_3D: float = 0.5  # 3D keypoint residuals
+    beta_2DK: float = 1.0  # 2D keypoints on I_b
+    beta_2Dcon: float = 1.0  # consistency of Dec_2DK with the projected 3D keypoints
+    beta_aux: float = 0.2  # auxiliary 2D box centre
+    disabled: list[str] = field(
+        default_factory=list
+    )  # terms switched off, e.g. [ps] or the 6D mode ("off" is a YAML boolean)
+
+    def weight(self, name: str) -> float:
+        return getattr(self, f"beta_{name}")
+
+    def active(self, names=TERMS) -> tuple[str, ...]:
+        bad = sorted(set(self.disabled) - set(TERMS))
+        if bad:
+            raise Bike8dError(f"loss.disabled: unknown term(s) {bad}; terms are {list(TERMS)}")
+        return tuple(n for n in names if n not in self.disabled and self.weight(n) != 0)
+
+
+def _angle_vec(deg: torch.Tensor) -> torch.Tensor:
+    a = torch.deg2rad(deg)
+    return torch.stack([torch.cos(a), torch.sin(a)], -1)  # (..., 2)
+
+
+def _chord(u_pred: torch.Tensor, deg_gt: torch.Tensor) -> torch.Tensor:
+    """Squared chord between unit vectors / pi^2 ~ (wrapped error / 180 deg)^2. -> (B,)."""
+    return ((u_pred - _angle_vec(deg_gt).to(u_pred.dtype)) ** 2).sum(-1) / math.pi**2
+
+
+def _norm(pose: torch.Tensor, idx) -> torch.Tensor:
+    return (pose[..., idx] - pose.new_tensor(DOMAIN_CENTRE[idx])) / pose.new_tensor(DOMAIN_HALF[idx])
+
+
+def loss_R(out, batch) -> torch.Tensor:
+    """Body rotation: theta_x, theta_z normalised L2; theta_y chord. Mean over the batch and 3 angles."""
+    gt = batch["pose"].to(out["pose_norm"].dtype)
+    ex = (out["pose_norm"][:, THETA_X] - _norm(gt, THETA_X)) ** 2
+    ez = (out["pose_norm"][:, THETA_Z] - _norm(gt, THETA_Z)) ** 2
+    ey = _chord(out["theta_y_vec"], gt[:, THETA_Y])
+    return (ex + ey + ez).mean() / 3
+
+
+def loss_T(out, batch) -> torch.Tensor:
+    gt = batch["pose"].to(out["pose_norm"].dtype)
+    sl = slice(T_X, T_Z + 1)
+    return ((out["pose_norm"][:, sl] - _norm(gt, sl)) ** 2).mean()
+
+
+def loss_ps(out, batch) -> torch.Tensor:
+    gt = batch["pose"].to(out["pose_norm"].dtype)
+    ep = _chord(out["theta_p_vec"], gt[:, THETA_P])
+    if "theta_p2_vec" in out:  # the double angle (pedal half-turn symmetry), same weight in all
+        ep = (ep + _chord(out["theta_p2_vec"], 2 * gt[:, THETA_P])) / 2
+    es = (out["pose_norm"][:, THETA_S] - _norm(gt, THETA_S)) ** 2
+    return (ep + es).mean() / 2
+
+
+def loss_3D(out, batch, kappa_mu: torch.Tensor, delta_scale_m: float) -> torch.Tensor:
+    """Residuals Delta_kappa against the ground truth kappa_c3D - kappa_mu, in units of delta_scale_m."""
+    target = (batch["canonical"].to(out["delta_norm"].dtype) - kappa_mu) / delta_scale_m  # (B, 11, 3)
+    return ((out["delta_norm"] - target) ** 2).mean()
+
+
+def _masked_l2(a: torch.Tensor, b: torch.Tensor, vis: torch.Tensor) -> torch.Tensor:
+    """Mean squared error over coordinates of keypoints with vis > 0; 0 when none. a, b (B, 11, 2)."""
+    m = (vis > 0).to(a.dtype)[..., None]  # (B, 11, 1)
+    return (((a - b) ** 2) * m).sum() / (2 * m.sum()).clamp_min(1)
+
+
+def loss_2DK(out, batch) -> torch.Tensor:
+    return _masked_l2(out["kp2d"], batch["kp2d"].to(out["kp2d"].dtype), batch["vis"])
+
+
+def projected_crop_keypoints(keypoints_3d, batch) -> torch.Tensor:
+    """H_b(Proj(kappa_3D, P)) in normalised crop coordinates, (B, 11, 2); differentiable."""
+    uv = project(keypoints_3d, batch["K"].to(keypoints_3d.dtype), batch["C"].to(keypoints_3d.dtype))
+    return normalise_crop(crop_points(uv, batch["box"].to(keypoints_3d.dtype), CROP_REF), CROP_REF)
+
+
+def loss_2Dcon(out, batch) -> torch.Tensor:
+    return _masked_l2(out["kp2d"], projected_crop_keypoints(out["keypoints_3d"], batch), batch["vis"])
+
+
+def loss_aux(out, batch) -> torch.Tensor:
+    return ((out["aux"] - batch["box_info"][:, :2].to(out["aux"].dtype)) ** 2).mean()
+
+
+def compute_losses(
+    out: dict,
+    batch: dict,
+    cfg: LossConfig,
+    kappa_mu: torch.Tensor | None = None,
+    delta_scale_m: float = 0.1,
+    real: bool = False,
+) -> dict[str, torch.Tensor]:
+    """The active (unweighted) terms as {name: scalar}; a real batch gets only 2DK and aux."""
+    terms: dict[str, torch.Tensor] = {}
+    for name in cfg.active(REAL_TERMS if real else TERMS):
+        if name == "R":
+            terms[name] = loss_R(out, batch)
+        elif name == "T":
+            terms[name] = loss_T(out, batch)
+        elif name == "ps":
+            terms[name] = loss_ps(out, batch)
+        elif name == "3D":
+            terms[name] = loss_3D(out, batch, kappa_mu, delta_scale_m)
+        elif name == "2DK":
+            terms[name] = loss_2DK(out, batch)
+        elif name == "2Dcon":
+            terms[name] = loss_2Dcon(out, batch)
+        elif name == "aux":
+            terms[name] = loss_aux(out, batch)
+    return terms
+
+
+def total_loss(terms: dict[str, torch.Tensor], cfg: LossConfig) -> torch.Tensor:
+    """The one place the terms are weighted and summed."""
+    if not terms:
+        raise Bike8dError("loss: every term is switched off (loss.disabled / zero weights)")
+    return sum(cfg.weight(k) * v for k, v in terms.items())

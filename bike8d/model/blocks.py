@@ -1,0 +1,122 @@
+"""Building blocks: residual conv blocks, adaptors (A_K, A_T), MLPs (L_K, L_T, heads), Dec_2DK."""
+
+from __future__ import annotations
+
+import math
+
+import torch
+from torch import nn
+
+from bike8d.kinematics.keypoints import NUM_KEYPOINTS
+
+
+class ResBlock(nn.Module):
+    """conv3x3(stride)-BN-ReLU-conv3x3-BN plus a skip path (1x1 conv + BN if the shape changes), ReLU."""
+
+    def __init__(self, cin: int, cout: int, stride: int = 1):
+        super().__init__()
+        self.conv1 = nn.Conv2d(cin, cout, 3, stride, 1, bias=False)
+        self.bn1 = nn.BatchNorm2d(cout)
+        self.conv2 = nn.Conv2d(cout, cout, 3, 1, 1, bias=False)
+        self.bn2 = nn.BatchNorm2d(cout)
+        self.skip = (
+            nn.Identity()
+            if (cin == cout and stride == 1)
+            else nn.Sequential(nn.Conv2d(cin, cout, 1, stride, bias=False), nn.BatchNorm2d(cout))
+        )
+        self.relu = nn.ReLU(inplace=True)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        y = self.relu(self.bn1(self.conv1(x)))
+        y = self.bn2(self.conv2(y))
+        return self.relu(y + self.skip(x))
+
+
+class Adaptor(nn.Module):
+    """A_K / A_T: trainable conv stages (BN, skip paths, ReLU) from an encoder latent to a flat vector.
+
+    (B, cin, h, h) -> stride-2 ResBlocks while the side stays >= out_size -> adaptive average pool to
+    out_size -> 1x1 conv + BN + ReLU to out_dim / out_size^2 channels -> (B, out_dim).
+    """
+
+    def __init__(self, cin: int, in_size: int, channels: int, out_size: int, out_dim: int):
+        super().__init__()
+        if out_dim % (out_size * out_size):
+            raise ValueError(f"adaptor out_dim={out_dim} is not divisible by out_size^2={out_size**2}")
+        n = max(0, math.floor(math.log2(max(in_size, 1) / out_size)))  # stride-2 stages, never below out_size
+        layers: list[nn.Module] = []
+        c = cin
+        for _ in range(n):
+            layers.append(ResBlock(c, channels, stride=2))
+            c = channels
+        if n == 0:
+            layers.append(ResBlock(c, channels))
+            c = channels
+        layers += [
+            nn.AdaptiveAvgPool2d(out_size),
+            nn.Conv2d(c, out_dim // out_size**2, 1, bias=False),
+            nn.BatchNorm2d(out_dim // out_size**2),
+            nn.ReLU(inplace=True),
+        ]
+        self.net = nn.Sequential(*layers)
+        self.out_dim = out_dim
+
+    def forward(self, z: torch.Tensor) -> torch.Tensor:
+        return self.net(z).flatten(1)  # (B, out_dim)
+
+
+def mlp(din: int, hidden: int, dout: int, dropout: float = 0.0, layers: int = 2) -> nn.Sequential:
+    """Linear - ReLU - Dropout ... - Linear; `layers` linear layers in all."""
+    mods: list[nn.Module] = []
+    d = din
+    for _ in range(layers - 1):
+        mods += [nn.Linear(d, hidden), nn.ReLU(inplace=True)]
+        if dropout > 0:
+            mods.append(nn.Dropout(dropout))
+        d = hidden
+    mods.append(nn.Linear(d, dout))
+    return nn.Sequential(*mods)
+
+
+class MidStage(nn.Module):
+    """L_K / L_T: (latent vector ++ 4 box numbers) -> linear layers with dropout -> f (B, feature_dim)."""
+
+    def __init__(self, din: int, hidden: int, dout: int, dropout: float):
+        super().__init__()
+        self.net = nn.Sequential(
+            nn.Linear(din, hidden),
+            nn.ReLU(inplace=True),
+            nn.Dropout(dropout),
+            nn.Linear(hidden, dout),
+            nn.ReLU(inplace=True),
+            nn.Dropout(dropout),
+        )
+
+    def forward(self, z: torch.Tensor, box_info: torch.Tensor) -> torch.Tensor:
+        return self.net(torch.cat([z, box_info], 1))  # (B, dout)
+
+
+class KeypointDecoder(nn.Module):
+    """Dec_2DK: f_K -> linear -> 11 keypoint tokens -> one self-attention stage -> linear -> tanh.
+
+    Returns (B, 11, 2) keypoints on I_b in normalised crop coordinates [-1, 1].
+    """
+
+    def __init__(self, din: int, token_dim: int, heads: int, dropout: float = 0.0):
+        super().__init__()
+        self.token_dim = token_dim
+        self.proj = nn.Linear(din, NUM_KEYPOINTS * token_dim)
+        self.embed = nn.Parameter(torch.randn(NUM_KEYPOINTS, token_dim) * 0.02)  # which keypoint a token is
+        self.attn = nn.MultiheadAttention(token_dim, heads, dropout=dropout, batch_first=True)
+        self.norm1 = nn.LayerNorm(token_dim)
+        self.ffn = nn.Sequential(
+            nn.Linear(token_dim, 2 * token_dim), nn.ReLU(inplace=True), nn.Linear(2 * token_dim, token_dim)
+        )
+        self.norm2 = nn.LayerNorm(token_dim)
+        self.out = nn.Linear(token_dim, 2)
+
+    def forward(self, f: torch.Tensor) -> torch.Tensor:
+        t = self.proj(f).view(f.shape[0], NUM_KEYPOINTS, self.token_dim) + self.embed  # (B, 11, d)
+        t = self.norm1(t + self.attn(t, t, t, need_weights=False)[0])
+        t = self.norm2(t + self.ffn(t))
+        return torch.tanh(self.out(t))  # (B, 11, 2)

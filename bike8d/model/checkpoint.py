@@ -1,0 +1,127 @@
+"""Checkpoints: one safetensors file, written atomically, that alone rebuilds its model.
+
+Tensors: "model.<state-dict key>" (frozen encoders left out: they are rebuilt from their own weights
+file named in the config), optionally "optim.<param index>.<name>" (Adam state) and "rng.torch".
+Metadata (JSON strings): format, config (the full run config), kappa_mu (11 x 3, body frame, metres),
+state (training counters), optim_groups (optimizer hyper-parameters).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from pathlib import Path
+
+import torch
+from safetensors import SafetensorError, safe_open
+from safetensors.torch import load_file, save_file
+
+from bike8d.errors import Bike8dError
+from bike8d.model.config import update
+from bike8d.model.network import Bike8dNet, NetworkConfig, build_network
+
+FORMAT = "bike8d-checkpoint-1"
+BEST, LAST = "best.safetensors", "last.safetensors"
+
+
+def save_checkpoint(
+    path: str | os.PathLike,
+    model: Bike8dNet,
+    config: dict,
+    *,
+    optimizer=None,
+    state: dict | None = None,
+    rng: bool = False,
+) -> None:
+    """Write model weights (+ optimizer state, RNG, counters) to `path` atomically."""
+    path = Path(path)
+    frozen = model.frozen_prefixes()
+    tensors = {
+        f"model.{k}": v.detach().cpu().contiguous()
+        for k, v in model.state_dict().items()
+        if not k.startswith(frozen)
+    }
+    meta = {
+        "format": FORMAT,
+        "config": json.dumps(config),
+        "kappa_mu": json.dumps(model.kappa_mu.tolist()),
+        "state": json.dumps(state or {}),
+    }
+    if optimizer is not None:
+        sd = optimizer.state_dict()
+        for i, st in sd["state"].items():
+            for k, v in st.items():
+                tensors[f"optim.{i}.{k}"] = torch.as_tensor(v).detach().cpu().contiguous()
+        meta["optim_groups"] = json.dumps(sd["param_groups"])
+    if rng:
+        tensors["rng.torch"] = torch.get_rng_state()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent)
+    os.close(fd)
+    try:
+        save_file(tensors, tmp, metadata=meta)
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.remove(tmp)
+
+
+def resolve(path: str | os.PathLike) -> Path:
+    """A checkpoint file, or a run folder (-> its best checkpoint, else its last)."""
+    p = Path(path)
+    if p.is_dir():
+        for name in (BEST, LAST):
+            if (p / name).is_file():
+                return p / name
+        raise Bike8dError(f"run folder {p} has no {BEST} or {LAST}")
+    if not p.is_file():
+        raise Bike8dError(f"checkpoint {p} not found")
+    return p
+
+
+def read_checkpoint(path: str | os.PathLike) -> tuple[dict[str, torch.Tensor], dict]:
+    """-> (tensors, metadata with JSON fields decoded)."""
+    p = resolve(path)
+    try:
+        tensors = load_file(str(p))
+        with safe_open(str(p), "pt") as f:
+            meta = dict(f.metadata() or {})
+    except (SafetensorError, OSError) as e:
+        raise Bike8dError(f"checkpoint {p}: not a readable safetensors file ({e})") from None
+    if meta.get("format") != FORMAT:
+        raise Bike8dError(f"checkpoint {p}: format {meta.get('format')!r}, expected {FORMAT!r}")
+    for k in ("config", "kappa_mu", "state", "optim_groups"):
+        if k in meta:
+            meta[k] = json.loads(meta[k])
+    meta["path"] = str(p)
+    return tensors, meta
+
+
+def load_model(path: str | os.PathLike, device: str | torch.device = "cpu") -> tuple[Bike8dNet, dict]:
+    """Rebuild the network of a checkpoint and load its weights. -> (model in eval mode, metadata)."""
+    tensors, meta = read_checkpoint(path)
+    cfg = update(NetworkConfig(), meta["config"].get("model", {}), f"checkpoint {meta['path']}: model")
+    model = build_network(cfg, torch.tensor(meta["kappa_mu"]))
+    load_weights(model, tensors, meta["path"])
+    return model.to(device).eval(), meta
+
+
+def load_weights(model: Bike8dNet, tensors: dict[str, torch.Tensor], where: str) -> None:
+    sd = {k[len("model.") :]: v for k, v in tensors.items() if k.startswith("model.")}
+    missing, unexpected = model.load_state_dict(sd, strict=False)
+    missing = [k for k in missing if not k.startswith(model.frozen_prefixes())]
+    if missing or unexpected:
+        raise Bike8dError(
+            f"checkpoint {where}: weights do not match the network of its config "
+            f"(missing {missing[:3]}, unexpected {unexpected[:3]})"
+        )
+
+
+def load_optimizer(optimizer, tensors: dict[str, torch.Tensor], groups: list) -> None:
+    state: dict = {}
+    for k, v in tensors.items():
+        if k.startswith("optim."):
+            _, i, name = k.split(".", 2)
+            state.setdefault(int(i), {})[name] = v
+    optimizer.load_state_dict({"state": state, "param_groups": groups})

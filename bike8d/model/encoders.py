@@ -1,0 +1,119 @@
+"""Image encoders behind one small interface, and their registry.
+
+An encoder takes images (B, 3, H, W) with values in [0, 1] (RGB), does its own preprocessing and
+returns a latent (B, out_channels, H / stride, W / stride). `frozen` encoders are never trained, run
+without gradients, stay in eval mode and are left out of bike8d checkpoints (they are rebuilt from
+their own weights file).
+
+Registry (`ENCODERS`, name -> builder(config) -> Encoder):
+- "conv":      compact residual CNN trained from scratch (the CPU default).
+- "sam_vit_b": SAM's ViT-b image encoder, frozen, weights from `model.sam_checkpoint` (the paper).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import TYPE_CHECKING
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from bike8d.model import sam
+from bike8d.model.blocks import ResBlock
+
+if TYPE_CHECKING:
+    from bike8d.model.network import NetworkConfig
+
+IMAGENET_MEAN = (0.485, 0.456, 0.406)
+IMAGENET_STD = (0.229, 0.224, 0.225)
+
+
+class Encoder(nn.Module):
+    """Interface: forward(images (B, 3, H, W) in [0, 1]) -> (B, out_channels, H / stride, W / stride)."""
+
+    out_channels: int
+    stride: int
+    frozen: bool = False
+
+    def out_size(self, size: int) -> int:
+        """Side of the latent for a square input of `size` px."""
+        return size // self.stride
+
+
+class ConvEncoder(Encoder):
+    """Stem conv3x3/2 + stages of ResBlocks (the first of each with stride 2); ImageNet normalisation."""
+
+    def __init__(
+        self, widths: tuple[int, ...] = (32, 64, 128), blocks: tuple[int, ...] = (1, 1, 1), stem: int = 24
+    ):
+        super().__init__()
+        if len(widths) != len(blocks):
+            raise ValueError(f"conv encoder: widths {widths} and blocks {blocks} differ in length")
+        self.register_buffer("mean", torch.tensor(IMAGENET_MEAN).view(1, 3, 1, 1), persistent=False)
+        self.register_buffer("std", torch.tensor(IMAGENET_STD).view(1, 3, 1, 1), persistent=False)
+        layers: list[nn.Module] = [
+            nn.Conv2d(3, stem, 3, 2, 1, bias=False),
+            nn.BatchNorm2d(stem),
+            nn.ReLU(inplace=True),
+        ]
+        c = stem
+        for w, n in zip(widths, blocks):
+            layers.append(ResBlock(c, w, stride=2))
+            layers += [ResBlock(w, w) for _ in range(n - 1)]
+            c = w
+        self.net = nn.Sequential(*layers)
+        self.out_channels = c
+        self.stride = 2 ** (1 + len(widths))
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.net((x - self.mean) / self.std)
+
+
+class SamEncoder(Encoder):
+    """SAM's ViT image encoder, frozen: RGB [0, 1] -> x255, SAM pixel mean/std, resized to image_size.
+
+    A 512 px input resized to 1024 gives the paper's 256 x 64 x 64 latent.
+    """
+
+    frozen = True
+
+    def __init__(self, checkpoint: str, image_size: int = sam.CHECKPOINT_IMAGE_SIZE, vit: dict | None = None):
+        super().__init__()
+        self.vit = sam.load_image_encoder(checkpoint, image_size, vit)
+        self.vit.requires_grad_(False)
+        self.image_size = image_size
+        self.out_channels = sam.VIT_FIXED["out_chans"]
+        self.stride = sam.PATCH_SIZE
+        self.register_buffer("mean", torch.tensor(sam.PIXEL_MEAN).view(1, 3, 1, 1), persistent=False)
+        self.register_buffer("std", torch.tensor(sam.PIXEL_STD).view(1, 3, 1, 1), persistent=False)
+        self.train(False)
+
+    def train(self, mode: bool = True) -> SamEncoder:  # always eval: frozen
+        return super().train(False)
+
+    def out_size(self, size: int) -> int:
+        return self.image_size // sam.PATCH_SIZE
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        with torch.no_grad():
+            x = (x * 255 - self.mean) / self.std
+            if x.shape[-1] != self.image_size or x.shape[-2] != self.image_size:
+                x = F.interpolate(
+                    x, size=(self.image_size, self.image_size), mode="bilinear", align_corners=False
+                )
+            return self.vit(x.contiguous())  # (B, 256, image_size / 16, image_size / 16)
+
+
+def _build_conv(cfg: NetworkConfig) -> Encoder:
+    return ConvEncoder(tuple(cfg.conv_widths), tuple(cfg.conv_blocks), cfg.conv_stem)
+
+
+def _build_sam_vit_b(cfg: NetworkConfig) -> Encoder:
+    return SamEncoder(cfg.sam_checkpoint, cfg.sam_image_size, sam.VIT_B)
+
+
+ENCODERS: dict[str, Callable[[NetworkConfig], Encoder]] = {
+    "conv": _build_conv,
+    "sam_vit_b": _build_sam_vit_b,
+}

@@ -1,0 +1,263 @@
+"""The two-branch 8D network (paper Fig. 2), built by composition.
+
+    crop I_b ─ encoder_k ─ A_K ─┬─ ++box ─ L_K ─ f_K ─┬─ Dec_2DK ─ 11 x 2 crop keypoints (tanh)
+                                 │                      ├─ Dec_R   ─ theta_x, (cos, sin) theta_y, theta_z
+                                 │                      ├─ Dec_ps  ─ (cos, sin) theta_p, theta_s
+                                 │                      ├─ Dec_3D  ─ delta: kappa_c3D = kappa_mu + delta
+    image I  ─ encoder_t ─ A_T ─┼─ ++box ─ L_T ─ f_T ─(+ f_K)─ Dec_T ─ T (tanh, domain-normalised)
+                                 └─ Dec_aux ─ 2D box centre (auxiliary task for real images)
+
+The bicycle model (kinematics.BicycleModel) reposes kappa_c3D with the predicted 8D pose.
+
+Angle parametrisation: theta_y and theta_p are periodic over the whole circle, so a bounded output
+(tanh) would have a seam at +-180 deg where a small pose change is a jump from +1 to -1; they are
+predicted as 2D vectors (cos, sin), read with atan2 — continuous everywhere. theta_x, theta_z and
+theta_s live in closed intervals and are predicted as tanh-normalised values, like the translation.
+Dec_aux sees only A_T's output, not the box numbers (which contain the box centre).
+
+Pedal symmetry (a limitation the paper names): the crank looks nearly the same at theta_p and
+theta_p + 180 deg (the two pedals swap), so a single (cos, sin) regressed under that ambiguity
+collapses towards zero. With `pedal_double_angle` Dec_ps also predicts (cos, sin) of 2 theta_p, which
+is unambiguous; theta_p is the half-turn of it nearest the single-angle estimate. L_ps supervises both.
+
+Box gain: L_K / L_T see 1024 batch-normalised latents and 4 box numbers of order 1. With default
+initialisation the box numbers move a hidden unit ~sqrt(1024 / 4) = 16x less than the latents, and Adam
+grows their weights by ~lr a step, so on a from-scratch CPU run the translation stayed at the domain
+centre for ~700 steps. Multiplying the box numbers by `box_info_gain` (a fixed reparametrisation, the
+same function class as the paper's concat) removes that plateau.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import torch
+from torch import nn
+
+from bike8d.errors import Bike8dError
+from bike8d.kinematics.keypoints import NUM_KEYPOINTS
+from bike8d.kinematics.model import BicycleModel
+from bike8d.kinematics.pose import (
+    DOMAIN_CENTRE,
+    DOMAIN_HALF,
+    NUM_PARAMS,
+    T_X,
+    T_Z,
+    THETA_P,
+    THETA_S,
+    THETA_X,
+    THETA_Y,
+    THETA_Z,
+)
+from bike8d.model.blocks import Adaptor, KeypointDecoder, MidStage, mlp
+from bike8d.model.encoders import ENCODERS, Encoder
+
+BOX_INFO_DIM = 4
+
+
+@dataclass
+class NetworkConfig:
+    encoder: str = "conv"  # registry name: "conv" (CPU, trained) or "sam_vit_b" (frozen, the paper)
+    crop_size: int = 160  # side S of the crop I_b fed to the keypoint branch, px (paper 512)
+    image_size: int = 128  # side of the resized full image I for the translation branch, px (paper 512)
+    share_encoder: bool = False  # one encoder for both branches (always for frozen encoders)
+    conv_widths: list[int] = field(default_factory=lambda: [32, 64, 128])  # conv encoder stage widths
+    conv_blocks: list[int] = field(default_factory=lambda: [1, 1, 1])  # ResBlocks per stage
+    conv_stem: int = 24  # conv encoder stem channels
+    sam_checkpoint: str = ""  # path of sam_vit_b_01ec64.pth (encoder sam_vit_b)
+    sam_image_size: int = 1024  # SAM input side: images are resized to it (1024 -> 64 x 64 latent)
+    adaptor_channels: int = 96  # width of the adaptor conv stages
+    adaptor_k_size: int = 4  # A_K output side: latent vector = latent_dim = C x side^2
+    adaptor_t_size: int = 2  # A_T output side (paper 256 x 2 x 2)
+    latent_dim: int = 1024  # flattened adaptor output (paper 1024)
+    mid_hidden: int = 512  # hidden width of L_K / L_T
+    feature_dim: int = 256  # f_K, f_T (paper 256)
+    head_hidden: int = 256  # hidden width of the MLP heads
+    dropout: float = 0.1  # dropout in L_K / L_T
+    token_dim: int = 64  # Dec_2DK keypoint token width
+    attn_heads: int = 4  # Dec_2DK self-attention heads
+    delta_scale_m: float = 0.1  # Dec_3D outputs residuals in units of this many metres
+    pedal_double_angle: bool = True  # Dec_ps also predicts 2 theta_p (see module docstring)
+    box_info_gain: float = 16.0  # box numbers x this before the concat: as loud as the 1024 BN'd latents
+
+
+def _vec_to_deg(v: torch.Tensor) -> torch.Tensor:
+    """(..., 2) (cos, sin) -> angle in degrees [-180, 180]."""
+    return torch.rad2deg(torch.atan2(v[..., 1], v[..., 0]))
+
+
+def _resolve_half_turn(half_deg: torch.Tensor, full_deg: torch.Tensor) -> torch.Tensor:
+    """Of the two angles half_deg and half_deg + 180 (the double-angle estimate), the one nearer full_deg."""
+    a = half_deg
+    b = torch.where(half_deg < 0, half_deg + 180.0, half_deg - 180.0)
+    da = torch.remainder(a - full_deg + 180.0, 360.0) - 180.0
+    db = torch.remainder(b - full_deg + 180.0, 360.0) - 180.0
+    return torch.where(da.abs() <= db.abs(), a, b)
+
+
+def _unit(v: torch.Tensor, eps: float = 1e-6) -> torch.Tensor:
+    return v / v.norm(dim=-1, keepdim=True).clamp_min(eps)
+
+
+class Bike8dNet(nn.Module):
+    """The network; receives its parts. forward is tensor-in, dict-of-tensors-out and trainable."""
+
+    def __init__(
+        self,
+        cfg: NetworkConfig,
+        encoder_k: Encoder,
+        encoder_t: Encoder,
+        adaptor_k: Adaptor,
+        adaptor_t: Adaptor,
+        l_k: MidStage,
+        l_t: MidStage,
+        dec_2dk: KeypointDecoder,
+        dec_r: nn.Module,
+        dec_ps: nn.Module,
+        dec_3d: nn.Module,
+        dec_t: nn.Module,
+        dec_aux: nn.Module,
+        bicycle: BicycleModel,
+    ):
+        super().__init__()
+        self.cfg = cfg
+        self.encoder_k, self.adaptor_k, self.l_k = encoder_k, adaptor_k, l_k
+        self.shared_encoder = encoder_t is encoder_k
+        self.encoder_t = None if self.shared_encoder else encoder_t
+        self.adaptor_t, self.l_t = adaptor_t, l_t
+        self.dec_2dk, self.dec_r, self.dec_ps, self.dec_3d = dec_2dk, dec_r, dec_ps, dec_3d
+        self.dec_t, self.dec_aux = dec_t, dec_aux
+        self.bicycle = bicycle
+
+    # Module groups a real (2D-only) batch trains (paper: A_T, Dec_aux, A_K, L_K, Dec_2DK; trainable
+    # encoders belong to their branch's ViT_K / ViT_T and train with it).
+    REAL_GROUPS = ("encoder_k", "encoder_t", "adaptor_k", "l_k", "dec_2dk", "adaptor_t", "dec_aux")
+
+    @property
+    def kappa_mu(self) -> torch.Tensor:
+        return self.bicycle.mean_canonical  # (11, 3) body frame, metres
+
+    def frozen_prefixes(self) -> tuple[str, ...]:
+        """State-dict prefixes of frozen encoders (not saved in checkpoints)."""
+        out = []
+        if self.encoder_k.frozen:
+            out.append("encoder_k.")
+        if self.encoder_t is not None and self.encoder_t.frozen:
+            out.append("encoder_t.")
+        return tuple(out)
+
+    def real_parameters(self) -> list[nn.Parameter]:
+        """Trainable parameters a real batch updates."""
+        return [
+            p
+            for name, p in self.named_parameters()
+            if p.requires_grad and name.split(".", 1)[0] in self.REAL_GROUPS
+        ]
+
+    def forward(
+        self, crop: torch.Tensor, image: torch.Tensor, box_info: torch.Tensor, real: bool = False
+    ) -> dict[str, torch.Tensor]:
+        """Args:
+            crop: (B, 3, S, S) crop I_b, uint8 or float in [0, 1].
+            image: (B, 3, F, F) resized full image I, same.
+            box_info: (B, 4) the CLIFF box numbers (geometry.box_info).
+            real: compute only the heads a real batch trains (kp2d, aux).
+        Returns a dict: kp2d (B, 11, 2) normalised crop coords, aux (B, 2) normalised box centre, and
+        unless real: pose (B, 8) degrees/metres, pose_norm (B, 8) domain-normalised (periodic angles:
+        wrapped angle / 180), theta_y_vec / theta_p_vec (B, 2) unit (cos, sin), delta_norm (B, 11, 3)
+        residuals / delta_scale_m, canonical (B, 11, 3) body frame, keypoints_3d (B, 11, 3) world,
+        heading (B, 3) world.
+        """
+        if crop.dtype == torch.uint8:
+            crop = crop.float() / 255
+        if image.dtype == torch.uint8:
+            image = image.float() / 255
+        box_info = box_info.float() * self.cfg.box_info_gain  # (B, 4)
+        zk = self.adaptor_k(self.encoder_k(crop))  # (B, latent_dim)
+        f_k = self.l_k(zk, box_info)  # (B, feature_dim)
+        zt = self.adaptor_t(
+            (self.encoder_k if self.shared_encoder else self.encoder_t)(image)
+        )  # (B, latent_dim)
+        out = {"kp2d": self.dec_2dk(f_k), "aux": self.dec_aux(zt)}
+        if real:
+            return out
+        f_t = self.l_t(zt, box_info)  # (B, feature_dim)
+        t_norm = torch.tanh(self.dec_t(f_t + f_k))  # (B, 3)
+        r = self.dec_r(f_k)  # (B, 4): theta_x, cos/sin theta_y, theta_z
+        ps = self.dec_ps(f_k)  # (B, 3 or 5): cos/sin theta_p, [cos/sin 2 theta_p,] theta_s
+        vy, vp = _unit(r[:, 1:3]), _unit(ps[:, 0:2])
+        theta_p = _vec_to_deg(ps[:, 0:2])  # (B,) degrees
+        if self.cfg.pedal_double_angle:
+            theta_p = _resolve_half_turn(_vec_to_deg(ps[:, 2:4]) / 2, theta_p)
+        norm = torch.empty(crop.shape[0], NUM_PARAMS, dtype=t_norm.dtype, device=t_norm.device)
+        norm[:, THETA_P] = theta_p / 180.0
+        norm[:, THETA_S] = torch.tanh(ps[:, -1])
+        norm[:, THETA_X] = torch.tanh(r[:, 0])
+        norm[:, THETA_Y] = _vec_to_deg(r[:, 1:3]) / 180.0
+        norm[:, THETA_Z] = torch.tanh(r[:, 3])
+        norm[:, T_X : T_Z + 1] = t_norm
+        pose = norm * norm.new_tensor(DOMAIN_HALF) + norm.new_tensor(DOMAIN_CENTRE)  # (B, 8)
+        delta_norm = self.dec_3d(f_k).view(-1, NUM_KEYPOINTS, 3)  # (B, 11, 3)
+        bike = self.bicycle(pose, delta_norm * self.cfg.delta_scale_m)
+        out.update(
+            pose=pose,
+            pose_norm=norm,
+            theta_y_vec=vy,
+            theta_p_vec=vp,
+            **({"theta_p2_vec": _unit(ps[:, 2:4])} if self.cfg.pedal_double_angle else {}),
+            delta_norm=delta_norm,
+            canonical=bike.canonical,
+            keypoints_3d=bike.keypoints_3d,
+            heading=bike.heading,
+        )
+        return out
+
+
+def build_network(cfg: NetworkConfig, kappa_mu: torch.Tensor | None = None) -> Bike8dNet:
+    """Build the network from its config; kappa_mu (11, 3) body-frame mean canonical keypoints (zeros if None,
+    to be filled by loading a checkpoint)."""
+    if cfg.encoder not in ENCODERS:
+        raise Bike8dError(f"model.encoder: unknown encoder {cfg.encoder!r}; known: {', '.join(ENCODERS)}")
+    encoder_k = ENCODERS[cfg.encoder](cfg)
+    encoder_t = encoder_k if (cfg.share_encoder or encoder_k.frozen) else ENCODERS[cfg.encoder](cfg)
+    lat_k = encoder_k.out_size(cfg.crop_size)
+    lat_t = encoder_t.out_size(cfg.image_size)
+    if lat_k < 1 or lat_t < 1:
+        raise Bike8dError(
+            f"model: crop_size {cfg.crop_size} / image_size {cfg.image_size} too small for "
+            f"encoder stride {encoder_k.stride}"
+        )
+    adaptor_k = Adaptor(
+        encoder_k.out_channels, lat_k, cfg.adaptor_channels, cfg.adaptor_k_size, cfg.latent_dim
+    )
+    adaptor_t = Adaptor(
+        encoder_t.out_channels, lat_t, cfg.adaptor_channels, cfg.adaptor_t_size, cfg.latent_dim
+    )
+    d_in = cfg.latent_dim + BOX_INFO_DIM
+    l_k = MidStage(d_in, cfg.mid_hidden, cfg.feature_dim, cfg.dropout)
+    l_t = MidStage(d_in, cfg.mid_hidden, cfg.feature_dim, cfg.dropout)
+    f, h = cfg.feature_dim, cfg.head_hidden
+    dec_3d = mlp(f, h, NUM_KEYPOINTS * 3)
+    nn.init.zeros_(dec_3d[-1].weight)  # start at kappa_mu
+    nn.init.zeros_(dec_3d[-1].bias)
+    kappa_mu = torch.zeros(NUM_KEYPOINTS, 3) if kappa_mu is None else torch.as_tensor(kappa_mu).float()
+    return Bike8dNet(
+        cfg,
+        encoder_k,
+        encoder_t,
+        adaptor_k,
+        adaptor_t,
+        l_k,
+        l_t,
+        dec_2dk=KeypointDecoder(f, cfg.token_dim, cfg.attn_heads),
+        dec_r=mlp(f, h, 4),
+        dec_ps=mlp(f, h, 5 if cfg.pedal_double_angle else 3),
+        dec_3d=dec_3d,
+        dec_t=mlp(f, h, 3),
+        dec_aux=mlp(cfg.latent_dim, h, 2),
+        bicycle=BicycleModel(kappa_mu),
+    )
+
+
+def count_parameters(model: nn.Module, trainable: bool = True) -> int:
+    return sum(p.numel() for p in model.parameters() if p.requires_grad or not trainable)

@@ -1,0 +1,477 @@
+"""`bike8d train`: the paper's training strategy (one readable loop).
+
+- Synthetic batches (RGBA renders composited onto backgrounds at load time) update every trainable
+  layer with L_total. After every `real_every` synthetic batches, one real (2D-only) batch updates
+  only A_T, Dec_aux, A_K, L_K, Dec_2DK (and trainable encoders) with beta5 L_2DK + beta7 L_aux; every
+  other module runs in eval mode (batch-norm statistics untouched) and its gradients are dropped
+  before the step (Adam skips parameters without gradients, so their moments stay too).
+- Data order and augmentation are a pure function of (seed, epoch, step): a run resumed from its last
+  checkpoint (`--resume`) sees the same batches and RNG states as an uninterrupted one.
+- Multi-process data parallel with torchrun (DDP; gloo on CPU, NCCL on GPU): each rank takes every
+  world_size-th sample of the epoch's permutation; rank 0 logs, validates and writes checkpoints.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+import os
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+import torch.distributed as dist
+import yaml
+from torch.utils.tensorboard import SummaryWriter
+from tqdm import tqdm
+
+from bike8d.data.loader import RealDataset, SyntheticDataset, kappa_mu, load_split
+from bike8d.errors import Bike8dError
+from bike8d.evaluate import eval_dataset, ground_truth, predict, write_json_atomic
+from bike8d.losses import LossConfig, compute_losses, total_loss
+from bike8d.model.checkpoint import BEST, LAST, load_optimizer, load_weights, read_checkpoint, save_checkpoint
+from bike8d.model.config import set_path, to_dict, update
+from bike8d.model.network import Bike8dNet, NetworkConfig, build_network
+
+log = logging.getLogger(__name__)
+REAL_SEED_OFFSET = 7_919  # separates the real stream's seeds from the synthetic one's
+
+
+@dataclass
+class TrainConfig:
+    epochs: int = 20  # passes over the synthetic training split (paper 20)
+    batch_size: int = 10  # synthetic samples per step and process (paper 10)
+    lr: float = 1e-3  # Adam learning rate (paper 1e-3)
+    lr_schedule: str = "constant"  # "constant" (paper) or "cosine" (decay to lr_min over all steps)
+    lr_min: float = 0.0  # final learning rate of the cosine schedule
+    warmup_steps: int = 0  # linear warm-up steps
+    real_every: int = 10  # one real batch after every N synthetic batches (paper 10); with --real
+    real_batch_size: int = 0  # real samples per real step (0: batch_size)
+    seed: int = 0  # data order, augmentation, initialisation
+    num_workers: int = 0  # DataLoader worker processes
+    backgrounds: str | None = None  # folder of background images; None: built-in procedural ones
+    augment_p: float = 0.25  # probability of the foreground UV rotation (paper 0.25)
+    augment_degrees: float = 30.0  # its maximum angle (paper 30)
+    background_scale: float = 1.0  # backgrounds drawn at this fraction of the image size (speed)
+    background_bank: int = (
+        0  # > 0: draw this many backgrounds once and reuse them (speed); 0: fresh each time
+    )
+    cache: bool = False  # keep the cropped/resized foregrounds in memory (speed; ~170 kB a sample at 160/128)
+    flip_p: float = 0.5  # horizontal flip probability of real samples (paper 0.5)
+    checkpoint_every: int = 200  # steps between last.safetensors writes (also at every epoch end)
+    val_every: int = 1  # epochs between validations (loss terms, SPEC §7 metrics)
+    val_max: int = 0  # samples used by intermediate validations (0: all); the final one uses all
+    log_every: int = 10  # steps between TensorBoard scalars
+    max_steps: int = 0  # stop (with a checkpoint) after this many steps (0: no limit)
+    threads: int = 0  # torch intra-op threads (0: torch's default)
+    channels_last: bool = True  # NHWC conv layout (15-30% faster on CPU)
+    device: str = "auto"  # "auto" (cuda if available), "cpu", "cuda"
+    grad_clip: float = 0.0  # gradient-norm clip (0: off)
+    progress: bool = True  # tqdm progress bar
+
+
+@dataclass
+class Config:
+    model: NetworkConfig = field(default_factory=NetworkConfig)
+    loss: LossConfig = field(default_factory=LossConfig)
+    train: TrainConfig = field(default_factory=TrainConfig)
+
+
+def load_config(path: str | os.PathLike | None, overrides: list[str] = ()) -> Config:
+    """YAML file (sections model / loss / train override the dataclass defaults) + `KEY=VALUE` overrides."""
+    cfg = Config()
+    if path is not None:
+        try:
+            with open(path) as f:
+                d = yaml.safe_load(f) or {}
+        except OSError as e:
+            raise Bike8dError(f"config {path}: cannot be read ({e.strerror})") from None
+        except yaml.YAMLError as e:
+            raise Bike8dError(f"config {path}: not valid YAML ({e})") from None
+        cfg = update(cfg, d, f"config {path}")
+    for item in overrides:
+        if "=" not in item:
+            raise Bike8dError(f"--set {item!r}: expected KEY=VALUE, e.g. train.lr=1e-4")
+        k, v = item.split("=", 1)
+        cfg = set_path(cfg, k.strip(), yaml.safe_load(v), "--set")
+    if cfg.train.lr_schedule not in ("constant", "cosine"):
+        raise Bike8dError(
+            f"config {path}: train.lr_schedule {cfg.train.lr_schedule!r}: use constant or cosine"
+        )
+    cfg.loss.active()  # validates loss.disabled
+    return cfg
+
+
+def config_from_dict(d: dict, where: str) -> Config:
+    return update(Config(), d, where)
+
+
+def lr_at(step: int, total: int, cfg: TrainConfig) -> float:
+    """Learning rate for (0-based) step of `total`."""
+    if cfg.warmup_steps and step < cfg.warmup_steps:
+        return cfg.lr * (step + 1) / cfg.warmup_steps
+    if cfg.lr_schedule == "cosine":
+        t = (step - cfg.warmup_steps) / max(1, total - cfg.warmup_steps)
+        return cfg.lr_min + 0.5 * (cfg.lr - cfg.lr_min) * (1 + math.cos(math.pi * min(1.0, t)))
+    return cfg.lr
+
+
+def epoch_batches(
+    n: int, batch: int, seed: int, epoch: int, rank: int = 0, world: int = 1
+) -> list[list[tuple]]:
+    """This rank's batches of one epoch: [(sample index, item seed)] lists; full global batches only."""
+    perm = np.random.default_rng([seed, epoch]).permutation(n)
+    steps = n // (batch * world)
+    out = []
+    for s in range(steps):
+        g = perm[s * batch * world : (s + 1) * batch * world][rank::world]
+        out.append([(int(i), int(seed * 1_000_003 + epoch * n + i) % 2**63) for i in g])
+    return out
+
+
+def real_batch(n: int, batch: int, seed: int, r: int, rank: int = 0, world: int = 1) -> list[tuple]:
+    """The r-th real batch of this rank (cycling over shuffled passes of the real set)."""
+    per = batch * world
+    out, k = [], r * per
+    while len(out) < per:
+        epoch, pos = divmod(k, n)
+        perm = np.random.default_rng([seed + REAL_SEED_OFFSET, epoch]).permutation(n)
+        out.append((int(perm[pos]), int(seed * 7_777 + k) % 2**63))
+        k += 1
+    return out[rank::world]
+
+
+def collate(items: list[dict]) -> dict:
+    return torch.utils.data.default_collate(items)
+
+
+def set_real_mode(model: Bike8dNet) -> None:
+    """Train mode for the modules a real batch updates, eval mode (frozen BN stats, no dropout) elsewhere."""
+    model.eval()
+    for name in model.REAL_GROUPS:
+        m = getattr(model, name, None)
+        if m is not None:
+            m.train()
+
+
+def _unwrap(model) -> Bike8dNet:
+    return model.module if hasattr(model, "module") else model
+
+
+def _to(batch: dict, device, channels_last: bool) -> dict:
+    out = {k: v.to(device, non_blocking=True) for k, v in batch.items()}
+    if channels_last:
+        for k in ("crop", "image"):
+            out[k] = out[k].contiguous(memory_format=torch.channels_last)
+    return out
+
+
+def synthetic_step(model, optimizer, batch: dict, cfg: Config) -> dict[str, torch.Tensor]:
+    net = _unwrap(model)
+    model.train()
+    out = model(batch["crop"], batch["image"], batch["box_info"])
+    terms = compute_losses(out, batch, cfg.loss, net.kappa_mu, net.cfg.delta_scale_m)
+    loss = total_loss(terms, cfg.loss)
+    optimizer.zero_grad(set_to_none=True)
+    loss.backward()
+    if cfg.train.grad_clip > 0:
+        torch.nn.utils.clip_grad_norm_(net.parameters(), cfg.train.grad_clip)
+    optimizer.step()
+    return {**{k: v.detach() for k, v in terms.items()}, "total": loss.detach()}
+
+
+def real_step(model, optimizer, batch: dict, cfg: Config) -> dict[str, torch.Tensor]:
+    """beta5 L_2DK + beta7 L_aux on a real batch, updating only the REAL_GROUPS modules."""
+    net = _unwrap(model)
+    set_real_mode(net)
+    out = model(batch["crop"], batch["image"], batch["box_info"], real=True)
+    terms = compute_losses(out, batch, cfg.loss, real=True)
+    if not terms:
+        return {}
+    loss = total_loss(terms, cfg.loss)
+    optimizer.zero_grad(set_to_none=True)
+    loss.backward()
+    keep = {id(p) for p in net.real_parameters()}
+    for p in net.parameters():
+        if id(p) not in keep:
+            p.grad = None
+    if cfg.train.grad_clip > 0:
+        torch.nn.utils.clip_grad_norm_(
+            [p for p in net.parameters() if p.grad is not None], cfg.train.grad_clip
+        )
+    optimizer.step()
+    net.train()
+    return {f"real_{k}": v.detach() for k, v in terms.items()}
+
+
+def _dist_setup(cfg: TrainConfig) -> tuple[int, int, torch.device]:
+    world = int(os.environ.get("WORLD_SIZE", "1"))
+    want = cfg.device if cfg.device != "auto" else ("cuda" if torch.cuda.is_available() else "cpu")
+    if world > 1 and not dist.is_initialized():
+        dist.init_process_group("nccl" if want == "cuda" else "gloo")
+    rank = dist.get_rank() if world > 1 else 0
+    if want == "cuda":
+        local = int(os.environ.get("LOCAL_RANK", "0"))
+        torch.cuda.set_device(local)
+        return rank, world, torch.device("cuda", local)
+    return rank, world, torch.device("cpu")
+
+
+def _validate(net, val_ds, cfg: Config, device, gt: dict, limit: int = 0) -> tuple[dict, dict, list]:
+    from bike8d.metrics import compute_metrics
+
+    ds = val_ds
+    if limit and limit < len(val_ds):
+        ds = torch.utils.data.Subset(val_ds, range(limit))
+        ds.samples = val_ds.samples[:limit]
+    preds, terms = predict(
+        net,
+        ds,
+        batch_size=max(cfg.train.batch_size, 16),
+        device=device,
+        loss_cfg=cfg.loss,
+        num_workers=cfg.train.num_workers,
+        channels_last=cfg.train.channels_last,
+    )
+    metrics = compute_metrics(gt, preds, "val")
+    return terms, metrics, preds
+
+
+def _scalars(metrics: dict, prefix: str = "val") -> dict[str, float]:
+    out = {}
+    for k, v in metrics.items():
+        if isinstance(v, dict):
+            out.update(_scalars(v, f"{prefix}/{k}"))
+        elif isinstance(v, int | float) and not isinstance(v, bool) and v is not None:
+            out[f"{prefix}/{k}"] = float(v)
+    return out
+
+
+def train(cfg: Config, data: str, out: str, real: str | None = None, resume: bool = False) -> dict:
+    """Train; returns the final validation metrics (also OUT/metrics.json, OUT/predictions.json)."""
+    rank, world, device = _dist_setup(cfg.train)
+    if cfg.train.threads:
+        torch.set_num_threads(cfg.train.threads)
+    out_dir = Path(out)
+    last = out_dir / LAST
+    if rank == 0:
+        if last.exists() and not resume:
+            raise Bike8dError(
+                f"run folder {out_dir} already has {LAST}: pass --resume to continue it "
+                "or choose another --out"
+            )
+        if resume and not last.exists():
+            raise Bike8dError(f"--resume: run folder {out_dir} has no {LAST}")
+        out_dir.mkdir(parents=True, exist_ok=True)
+    torch.manual_seed(cfg.train.seed)
+
+    _, train_samples = load_split(data, "train", synthetic=True)
+    _, val_samples = load_split(data, "val", synthetic=True)
+    mc = cfg.model
+    train_ds = SyntheticDataset(
+        train_samples,
+        data,
+        mc.crop_size,
+        mc.image_size,
+        cfg.train.backgrounds,
+        augment=True,
+        augment_p=cfg.train.augment_p,
+        augment_degrees=cfg.train.augment_degrees,
+        background_scale=cfg.train.background_scale,
+        cache=cfg.train.cache,
+        background_bank=cfg.train.background_bank,
+        bank_seed=cfg.train.seed,
+    )
+    val_ds = eval_dataset(val_samples, data, mc, cfg.train.backgrounds, True, cfg.train.background_scale)
+    real_ds = None
+    if real is not None:
+        _, real_samples = load_split(real, "train", synthetic=False)
+        real_ds = RealDataset(real_samples, real, mc.crop_size, mc.image_size, flip_p=cfg.train.flip_p)
+
+    net = build_network(mc, torch.tensor(kappa_mu(train_samples))).to(device)
+    if cfg.train.channels_last:
+        net = net.to(memory_format=torch.channels_last)
+    params = [p for p in net.parameters() if p.requires_grad]
+    optimizer = torch.optim.Adam(params, lr=cfg.train.lr)
+    state = {
+        "epoch": 0,
+        "step_in_epoch": 0,
+        "step": 0,
+        "real_step": 0,
+        "best_val": None,
+        "train_seconds": 0.0,
+    }
+    if resume:
+        tensors, meta = read_checkpoint(last)
+        saved = config_from_dict(meta["config"], f"checkpoint {last}")
+        if to_dict(saved.model) != to_dict(cfg.model):
+            raise Bike8dError(f"--resume: the model config differs from the one in {last}")
+        load_weights(net, tensors, str(last))
+        load_optimizer(optimizer, tensors, meta["optim_groups"])
+        torch.set_rng_state(tensors["rng.torch"])
+        state.update(meta["state"])
+        log.info("resumed %s at epoch %d step %d", last, state["epoch"], state["step"])
+
+    model = net
+    if world > 1:
+        model = torch.nn.parallel.DistributedDataParallel(
+            net, device_ids=[device.index] if device.type == "cuda" else None, find_unused_parameters=True
+        )
+    steps_per_epoch = len(train_ds) // (cfg.train.batch_size * world)
+    if steps_per_epoch == 0:
+        raise Bike8dError(
+            f"{data}: {len(train_ds)} training samples is less than one batch "
+            f"({cfg.train.batch_size} x {world} processes)"
+        )
+    total_steps = steps_per_epoch * cfg.train.epochs
+    cfg_dict = to_dict(cfg)
+    writer = SummaryWriter(str(out_dir / "tb")) if rank == 0 else None
+    gt = ground_truth(data) if rank == 0 else None
+
+    def save(path=last, full=True):
+        if rank == 0:
+            save_checkpoint(path, net, cfg_dict, optimizer=optimizer if full else None, state=state, rng=full)
+
+    stop = False
+    t_mark = time.perf_counter()
+    while state["epoch"] < cfg.train.epochs and not stop:
+        epoch = state["epoch"]
+        batches = epoch_batches(len(train_ds), cfg.train.batch_size, cfg.train.seed, epoch, rank, world)
+        loader = torch.utils.data.DataLoader(
+            train_ds,
+            batch_sampler=batches[state["step_in_epoch"] :],
+            num_workers=cfg.train.num_workers,
+            generator=torch.Generator().manual_seed(cfg.train.seed),
+            persistent_workers=False,
+        )
+        bar = tqdm(
+            loader,
+            total=steps_per_epoch,
+            initial=state["step_in_epoch"],
+            desc=f"epoch {epoch + 1}",
+            disable=rank != 0 or not cfg.train.progress,
+            dynamic_ncols=True,
+            leave=False,
+        )
+        t0, seen = time.perf_counter(), 0
+        for batch in bar:
+            for g in optimizer.param_groups:
+                g["lr"] = lr_at(state["step"], total_steps, cfg.train)
+            logs = synthetic_step(model, optimizer, _to(batch, device, cfg.train.channels_last), cfg)
+            state["step"] += 1
+            state["step_in_epoch"] += 1
+            seen += len(batch["index"]) * world
+            if real_ds is not None and cfg.train.real_every > 0 and state["step"] % cfg.train.real_every == 0:
+                keys = real_batch(
+                    len(real_ds),
+                    cfg.train.real_batch_size or cfg.train.batch_size,
+                    cfg.train.seed,
+                    state["real_step"],
+                    rank,
+                    world,
+                )
+                rb = collate([real_ds[k] for k in keys])
+                logs.update(real_step(model, optimizer, _to(rb, device, cfg.train.channels_last), cfg))
+                state["real_step"] += 1
+            rate = seen / max(time.perf_counter() - t0, 1e-9)
+            if rank == 0:
+                bar.set_postfix(
+                    {
+                        "loss": f"{float(logs['total']):.4f}",
+                        "samples/s": f"{rate:.1f}",
+                        **{k: f"{float(v):.3f}" for k, v in logs.items() if k != "total"},
+                    }
+                )
+                if state["step"] % cfg.train.log_every == 0:
+                    for k, v in logs.items():
+                        writer.add_scalar(f"train/{k}", float(v), state["step"])
+                    writer.add_scalar("train/lr", optimizer.param_groups[0]["lr"], state["step"])
+                    writer.add_scalar("train/samples_per_s", rate, state["step"])
+            if cfg.train.max_steps and state["step"] >= cfg.train.max_steps:
+                stop = True
+                break
+            if state["step"] % cfg.train.checkpoint_every == 0:
+                state["train_seconds"] += time.perf_counter() - t_mark
+                t_mark = time.perf_counter()
+                save()
+        bar.close()
+        if not stop:
+            state["epoch"] += 1
+            state["step_in_epoch"] = 0
+        state["train_seconds"] += time.perf_counter() - t_mark
+        t_mark = time.perf_counter()
+        if (
+            rank == 0
+            and not stop
+            and (state["epoch"] % cfg.train.val_every == 0 or state["epoch"] == cfg.train.epochs)
+        ):
+            terms, metrics, _ = _validate(net, val_ds, cfg, device, gt, cfg.train.val_max)
+            val_total = sum(cfg.loss.weight(k) * v for k, v in terms.items())
+            for k, v in {
+                **{f"val/loss_{k}": v for k, v in terms.items()},
+                "val/loss_total": val_total,
+                **_scalars(metrics),
+            }.items():
+                writer.add_scalar(k, v, state["step"])
+            log.info(
+                "epoch %d: val loss %.4f %s",
+                state["epoch"],
+                val_total,
+                " ".join(f"{k}={v:.3g}" for k, v in metrics.get("mae", {}).items() if v is not None),
+            )
+            if state["best_val"] is None or val_total < state["best_val"]:
+                state["best_val"] = val_total
+                save(out_dir / BEST, full=False)
+        save()
+        if world > 1:
+            dist.barrier()
+        t_mark = time.perf_counter()
+
+    result: dict = {}
+    if rank == 0:
+        if not stop:
+            result = finish(net, val_ds, cfg, device, gt, out_dir, state)
+        writer.close()
+    if world > 1:
+        dist.barrier()
+    return result
+
+
+def finish(net, val_ds, cfg: Config, device, gt: dict, out_dir: Path, state: dict) -> dict:
+    """Final validation on the whole val split with the best checkpoint: predictions.json, metrics.json."""
+    best = out_dir / BEST
+    if best.exists():
+        tensors, _ = read_checkpoint(best)
+        load_weights(net, tensors, str(best))
+    _, metrics, preds = _validate(net, val_ds, cfg, device, gt)
+    write_json_atomic(out_dir / "predictions.json", preds)
+    write_json_atomic(out_dir / "metrics.json", metrics)
+    write_json_atomic(
+        out_dir / "train_summary.json",
+        {
+            "steps": state["step"],
+            "epochs": state["epoch"],
+            "train_seconds": state["train_seconds"],
+            "samples": state["step"] * cfg.train.batch_size * max(1, _world()),
+        },
+    )
+    log.info("wrote %s", out_dir / "metrics.json")
+    return metrics
+
+
+def _world() -> int:
+    return dist.get_world_size() if dist.is_initialized() else 1
+
+
+def train_from_cli(args) -> None:
+    cfg = load_config(args.config, args.set)
+    try:
+        metrics = train(cfg, args.data, args.out, real=args.real, resume=args.resume)
+    finally:
+        if dist.is_initialized():
+            dist.destroy_process_group()
+    if metrics:
+        print(json.dumps({"mae": metrics.get("mae"), "add": metrics.get("add"), "n": metrics.get("n")}))

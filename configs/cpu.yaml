@@ -1,0 +1,46 @@
+# The default on a 2-core CPU: a compact conv encoder trained from scratch, crop 192, image 128.
+# Sized for a few thousand frames in about an hour (measured: see docs/results.md):
+#   OMP_NUM_THREADS=2 bike8d train --config configs/cpu.yaml --data DATA --out runs/cpu
+# (OMP_NUM_THREADS=1 when other work shares the cores.)
+model:
+  encoder: conv
+  crop_size: 192             # I_b side, px (paper 512)
+  image_size: 128            # I side for the translation branch, px (paper 512)
+  conv_widths: [32, 64, 128]
+  conv_blocks: [1, 2, 2]
+  conv_stem: 24
+  adaptor_channels: 96
+  adaptor_k_size: 4          # A_K: 64 x 4 x 4 = 1024
+  adaptor_t_size: 2          # A_T: 256 x 2 x 2 = 1024 (paper)
+  latent_dim: 1024
+  mid_hidden: 512
+  feature_dim: 256
+  head_hidden: 256
+  dropout: 0.1
+  token_dim: 64
+  attn_heads: 4
+loss:                        # the paper's weights
+  beta_R: 1.0
+  beta_T: 1.0
+  beta_ps: 2.0
+  beta_3D: 0.5
+  beta_2DK: 1.0
+  beta_2Dcon: 1.0
+  beta_aux: 0.2
+  disabled: []
+train:
+  epochs: 50                 # ~150k samples on a 3,000-frame training split
+  batch_size: 16
+  lr: 1.0e-3                 # Adam (paper 1e-3), cosine decay from here
+  lr_schedule: cosine
+  lr_min: 1.0e-5
+  warmup_steps: 300
+  real_every: 10
+  num_workers: 1
+  threads: 0                 # torch threads: OMP_NUM_THREADS
+  background_scale: 0.5      # speed: backgrounds at half size
+  background_bank: 256       # speed: 256 backgrounds drawn once, mirrored at random
+  cache: true                # speed: foreground crops in memory (~210 kB a frame)
+  checkpoint_every: 500
+  val_every: 5
+  log_every: 20

@@ -1,0 +1,159 @@
+"""The two-branch network: shapes, output domains, the bicycle model inside, checkpoints, SAM variant."""
+
+import numpy as np
+import pytest
+import torch
+
+from bike8d.errors import Bike8dError
+from bike8d.kinematics.articulation import repose
+from bike8d.kinematics.pose import DOMAIN_HIGH, DOMAIN_LOW
+from bike8d.model import sam
+from bike8d.model.checkpoint import load_model, read_checkpoint, save_checkpoint
+from bike8d.model.config import update
+from bike8d.model.network import NetworkConfig, build_network
+from tests.model.toydata import BASE_KEYPOINTS, CKPT_SIZE, TINY_MODEL, TINY_VIT
+
+KMU = torch.tensor(BASE_KEYPOINTS, dtype=torch.float32)
+
+
+def tiny(**kw):
+    return update(NetworkConfig(), {**TINY_MODEL, **kw}, "test")
+
+
+def inputs(b, cfg, seed=0):
+    g = torch.Generator().manual_seed(seed)
+    return (
+        torch.randint(0, 256, (b, 3, cfg.crop_size, cfg.crop_size), dtype=torch.uint8, generator=g),
+        torch.randint(0, 256, (b, 3, cfg.image_size, cfg.image_size), dtype=torch.uint8, generator=g),
+        torch.rand(b, 4, generator=g),
+    )
+
+
+@pytest.mark.parametrize("b", [1, 2, 5])
+def test_output_shapes_and_domains(b):
+    torch.manual_seed(0)
+    cfg = tiny()
+    net = build_network(cfg, KMU)
+    out = net(*inputs(b, cfg))
+    shapes = {
+        "kp2d": (b, 11, 2),
+        "aux": (b, 2),
+        "pose": (b, 8),
+        "pose_norm": (b, 8),
+        "theta_y_vec": (b, 2),
+        "theta_p_vec": (b, 2),
+        "theta_p2_vec": (b, 2),
+        "delta_norm": (b, 11, 3),
+        "canonical": (b, 11, 3),
+        "keypoints_3d": (b, 11, 3),
+        "heading": (b, 3),
+    }
+    assert {k: tuple(v.shape) for k, v in out.items()} == shapes
+    pose = out["pose"].detach().numpy()
+    assert (pose >= DOMAIN_LOW - 1e-4).all() and (pose <= DOMAIN_HIGH + 1e-4).all()
+    assert out["kp2d"].abs().max() <= 1
+    assert torch.allclose(out["theta_y_vec"].norm(dim=1), torch.ones(b))
+    assert torch.allclose(out["canonical"], KMU.expand(b, -1, -1))  # Dec_3D starts at kappa_mu
+    assert torch.allclose(out["keypoints_3d"], repose(out["canonical"], out["pose"]), atol=1e-5)
+    real = net(*inputs(b, cfg), real=True)
+    assert set(real) == {"kp2d", "aux"}
+
+
+def test_channels_last_matches_contiguous():
+    torch.manual_seed(0)
+    cfg = tiny()
+    net = build_network(cfg, KMU).eval()
+    x = inputs(3, cfg)
+    a = net(*x)["pose"]
+    net = net.to(memory_format=torch.channels_last)
+    b = net(
+        x[0].contiguous(memory_format=torch.channels_last),
+        x[1].contiguous(memory_format=torch.channels_last),
+        x[2],
+    )["pose"]
+    assert torch.allclose(a, b, atol=1e-4)
+
+
+def test_every_trainable_parameter_gets_a_gradient():
+    torch.manual_seed(0)
+    cfg = tiny()
+    net = build_network(cfg, KMU)
+    out = net(*inputs(4, cfg))
+    sum(v.float().pow(2).mean() for k, v in out.items() if v.requires_grad).backward()
+    missing = [n for n, p in net.named_parameters() if p.grad is None or not p.grad.abs().sum() > 0]
+    assert not [n for n in missing if not n.startswith("dec_3d.0")], (
+        missing
+    )  # behind the zero-initialised last layer
+
+
+def test_checkpoint_rebuilds_model_alone(tmp_path):
+    torch.manual_seed(0)
+    cfg = tiny()
+    net = build_network(cfg, KMU + 0.01).eval()
+    save_checkpoint(tmp_path / "m.safetensors", net, {"model": cfg.__dict__})
+    loaded, meta = load_model(tmp_path / "m.safetensors")
+    x = inputs(2, cfg)
+    for k, v in net(*x).items():
+        assert torch.equal(v, loaded(*x)[k]), k
+    assert np.allclose(meta["kappa_mu"], (KMU + 0.01).numpy())
+    assert torch.equal(loaded.kappa_mu, net.kappa_mu)
+
+
+def test_run_folder_resolution_and_bad_files(tmp_path):
+    with pytest.raises(Bike8dError, match="has no best.safetensors or last.safetensors"):
+        load_model(tmp_path)
+    bad = tmp_path / "x.safetensors"
+    bad.write_bytes(b"garbage")
+    with pytest.raises(Bike8dError, match="x.safetensors: not a readable safetensors file"):
+        read_checkpoint(bad)
+
+
+def test_unknown_encoder_and_config_key():
+    with pytest.raises(Bike8dError, match="unknown encoder 'resnet'.*conv.*sam_vit_b"):
+        build_network(tiny(encoder="resnet"))
+    with pytest.raises(Bike8dError, match="unknown config key 'widths'"):
+        update(NetworkConfig(), {"widths": [1]}, "test")
+
+
+@pytest.fixture()
+def tiny_sam(tiny_checkpoint, monkeypatch):
+    monkeypatch.setattr(sam, "VIT_B", TINY_VIT)
+    return tiny_checkpoint[0]
+
+
+def test_sam_network_shares_the_frozen_encoder_and_leaves_it_out_of_checkpoints(tiny_sam, tmp_path):
+    torch.manual_seed(0)
+    cfg = tiny(
+        encoder="sam_vit_b",
+        sam_checkpoint=str(tiny_sam),
+        sam_image_size=CKPT_SIZE,
+        crop_size=48,
+        image_size=40,
+    )
+    net = build_network(cfg, KMU)
+    assert net.shared_encoder and net.frozen_prefixes() == ("encoder_k.",)
+    out = net(*inputs(2, cfg))
+    assert out["pose"].shape == (2, 8)
+    assert not any(p.requires_grad for p in net.encoder_k.parameters())
+    save_checkpoint(tmp_path / "s.safetensors", net, {"model": cfg.__dict__})
+    tensors, _ = read_checkpoint(tmp_path / "s.safetensors")
+    assert not [k for k in tensors if k.startswith("model.encoder_k.")]
+    loaded, _ = load_model(tmp_path / "s.safetensors")
+    x = inputs(2, cfg, seed=1)
+    assert torch.allclose(net.eval()(*x)["pose"], loaded(*x)["pose"])
+
+
+def test_pedal_half_turn_resolution():
+    from bike8d.model.network import _resolve_half_turn
+
+    half = torch.tensor([10.0, -80.0, 80.0, 0.0, 89.0])
+    full = torch.tensor([185.0, -85.0, -100.0, 170.0, -95.0])
+    assert torch.allclose(
+        _resolve_half_turn(half, full), torch.tensor([-170.0, -80.0, -100.0, -180.0, -91.0])
+    )
+
+
+def test_single_angle_head_option():
+    cfg = tiny(pedal_double_angle=False)
+    out = build_network(cfg, KMU)(*inputs(2, cfg))
+    assert "theta_p2_vec" not in out and out["pose"].shape == (2, 8)

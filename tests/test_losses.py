@@ -1,0 +1,172 @@
+"""The seven loss terms: zero at the ground truth, positive otherwise, switchable, vis-masked."""
+
+import math
+
+import pytest
+import torch
+
+from bike8d.errors import Bike8dError
+from bike8d.kinematics.articulation import heading, repose
+from bike8d.kinematics.pose import DOMAIN_CENTRE, DOMAIN_HALF, T_Z, THETA_P, THETA_S, THETA_X, THETA_Y
+from bike8d.losses import ABLATIONS, TERMS, LossConfig, compute_losses, total_loss
+from tests.model.toydata import make_synthetic_set, truth_batch
+
+DELTA_SCALE = 0.1
+
+
+@pytest.fixture(scope="module")
+def batch(tmp_path_factory):
+    return truth_batch(make_synthetic_set(tmp_path_factory.mktemp("losses"), n=6))
+
+
+def outputs_from(
+    pose: torch.Tensor, canonical: torch.Tensor, kp2d: torch.Tensor, aux: torch.Tensor, kappa_mu: torch.Tensor
+) -> dict:
+    """Network-shaped outputs for a given pose/keypoints (what a perfect network would return)."""
+    norm = (pose - pose.new_tensor(DOMAIN_CENTRE)) / pose.new_tensor(DOMAIN_HALF)
+    vec = lambda deg: torch.stack([torch.cos(torch.deg2rad(deg)), torch.sin(torch.deg2rad(deg))], -1)  # noqa: E731
+    return {
+        "pose": pose,
+        "pose_norm": norm,
+        "theta_y_vec": vec(pose[:, THETA_Y]),
+        "theta_p_vec": vec(pose[:, THETA_P]),
+        "theta_p2_vec": vec(2 * pose[:, THETA_P]),
+        "delta_norm": (canonical - kappa_mu) / DELTA_SCALE,
+        "canonical": canonical,
+        "keypoints_3d": repose(canonical, pose),
+        "heading": heading(canonical, pose),
+        "kp2d": kp2d.clone(),
+        "aux": aux.clone(),
+    }
+
+
+def truth(batch):
+    kmu = batch["canonical"].mean(0)
+    return outputs_from(batch["pose"], batch["canonical"], batch["kp2d"], batch["box_info"][:, :2], kmu), kmu
+
+
+def test_all_terms_zero_at_ground_truth(batch):
+    out, kmu = truth(batch)
+    terms = compute_losses(out, batch, LossConfig(), kmu, DELTA_SCALE)
+    assert set(terms) == set(TERMS)
+    for k, v in terms.items():
+        assert float(v) < 1e-8, k
+
+
+@pytest.mark.parametrize(
+    "change, hit",
+    [
+        (lambda o: o["pose_norm"].__setitem__((slice(None), THETA_X), o["pose_norm"][:, THETA_X] + 0.3), "R"),
+        (lambda o: o.__setitem__("theta_y_vec", torch.flip(o["theta_y_vec"], [1])), "R"),
+        (lambda o: o["pose_norm"].__setitem__((slice(None), T_Z), o["pose_norm"][:, T_Z] - 0.2), "T"),
+        (lambda o: o.__setitem__("theta_p_vec", -o["theta_p_vec"]), "ps"),
+        (
+            lambda o: o["pose_norm"].__setitem__(
+                (slice(None), THETA_S), o["pose_norm"][:, THETA_S] * 0.5 + 0.1
+            ),
+            "ps",
+        ),
+        (lambda o: o.__setitem__("delta_norm", o["delta_norm"] + 0.5), "3D"),
+        (lambda o: o.__setitem__("aux", o["aux"] + 0.1), "aux"),
+    ],
+)
+def test_each_term_positive_when_its_quantity_is_wrong(batch, change, hit):
+    out, kmu = truth(batch)
+    change(out)
+    terms = compute_losses(out, batch, LossConfig(), kmu, DELTA_SCALE)
+    assert float(terms[hit]) > 1e-4
+    for k, v in terms.items():
+        if k != hit:
+            assert float(v) < 1e-8, k
+
+
+def test_pedal_double_angle_is_supervised(batch):
+    out, kmu = truth(batch)
+    out["theta_p2_vec"] = -out["theta_p2_vec"]  # 2 theta_p off by 180: theta_p off by 90
+    assert float(compute_losses(out, batch, LossConfig(), kmu, DELTA_SCALE)["ps"]) > 0.1
+    del out["theta_p2_vec"]  # single-angle networks (model.pedal_double_angle false)
+    assert float(compute_losses(out, batch, LossConfig(), kmu, DELTA_SCALE)["ps"]) < 1e-8
+
+
+def test_2d_terms_and_consistency(batch):
+    out, kmu = truth(batch)
+    out["kp2d"] = out["kp2d"] + 0.05  # moves Dec_2DK away from both the labels and the projection
+    terms = compute_losses(out, batch, LossConfig(), kmu, DELTA_SCALE)
+    assert float(terms["2DK"]) == pytest.approx(0.05**2, rel=1e-4)
+    assert float(terms["2Dcon"]) == pytest.approx(0.05**2, rel=1e-3)
+    # a wrong translation moves the projected 3D keypoints: only 2Dcon (and T) react
+    pose = batch["pose"].clone()
+    pose[:, T_Z] += 0.5
+    out2 = outputs_from(pose, batch["canonical"], batch["kp2d"], batch["box_info"][:, :2], kmu)
+    t2 = compute_losses(out2, batch, LossConfig(), kmu, DELTA_SCALE)
+    assert float(t2["2Dcon"]) > 1e-5 and float(t2["2DK"]) < 1e-10
+
+
+def test_2d_terms_ignore_invisible_keypoints(batch):
+    out, kmu = truth(batch)
+    b = dict(batch)
+    b["vis"] = batch["vis"].clone()
+    b["vis"][:, 0] = 0
+    out["kp2d"][:, 0] += 0.7  # only an invisible keypoint is wrong
+    terms = compute_losses(out, b, LossConfig(), kmu, DELTA_SCALE)
+    assert float(terms["2DK"]) < 1e-10 and float(terms["2Dcon"]) < 1e-8
+
+
+def test_periodic_angles_have_no_seam(batch):
+    """179 deg vs -179 deg is a 2 deg error, not 358."""
+    out, kmu = truth(batch)
+    b = dict(batch)
+    b["pose"] = batch["pose"].clone()
+    b["pose"][:, THETA_Y] = 179.0
+    out["theta_y_vec"] = torch.tensor([[math.cos(math.radians(-179)), math.sin(math.radians(-179))]]).expand(
+        len(b["pose"]), 2
+    )
+    terms = compute_losses(out, b, LossConfig(disabled=["3D", "2Dcon"]), kmu, DELTA_SCALE)
+    assert float(terms["R"]) == pytest.approx((2 / 180) ** 2 / 3, rel=1e-3)
+
+
+def test_switching_terms_off_removes_them(batch):
+    out, kmu = truth(batch)
+    out["aux"] = out["aux"] + 0.3
+    on = compute_losses(out, batch, LossConfig(), kmu, DELTA_SCALE)
+    off = compute_losses(out, batch, LossConfig(disabled=["aux"]), kmu, DELTA_SCALE)
+    assert "aux" in on and "aux" not in off
+    assert float(total_loss(on, LossConfig())) > float(total_loss(off, LossConfig(disabled=["aux"])))
+    zero = compute_losses(out, batch, LossConfig(beta_aux=0.0), kmu, DELTA_SCALE)
+    assert "aux" not in zero
+    six = compute_losses(out, batch, LossConfig(disabled=list(ABLATIONS["6d"])), kmu, DELTA_SCALE)
+    assert set(six) == {"R", "T"}
+
+
+def test_total_is_the_weighted_sum_with_paper_weights(batch):
+    cfg = LossConfig()
+    assert [cfg.weight(t) for t in TERMS] == [1, 1, 2, 0.5, 1, 1, 0.2]
+    terms = {t: torch.tensor(float(i + 1)) for i, t in enumerate(TERMS)}
+    assert float(total_loss(terms, cfg)) == pytest.approx(1 + 2 + 2 * 3 + 0.5 * 4 + 5 + 6 + 0.2 * 7)
+
+
+def test_real_batches_get_only_2dk_and_aux(batch):
+    out, kmu = truth(batch)
+    assert set(compute_losses(out, batch, LossConfig(), kmu, DELTA_SCALE, real=True)) == {"2DK", "aux"}
+
+
+def test_unknown_or_all_off_terms_are_errors(batch):
+    with pytest.raises(Bike8dError, match="unknown term"):
+        LossConfig(disabled=["LR"]).active()
+    with pytest.raises(Bike8dError, match="every term"):
+        total_loss({}, LossConfig())
+
+
+def test_gradients_reach_every_prediction(batch):
+    out, kmu = truth(batch)
+    leaves = {}
+    for k in ("pose_norm", "theta_y_vec", "theta_p_vec", "delta_norm", "kp2d", "aux"):
+        leaves[k] = (out[k] + 0.01).requires_grad_(True)
+        out[k] = leaves[k]
+    pose = out["pose_norm"] * out["pose_norm"].new_tensor(DOMAIN_HALF) + out["pose_norm"].new_tensor(
+        DOMAIN_CENTRE
+    )
+    out["keypoints_3d"] = repose(kmu + out["delta_norm"] * DELTA_SCALE, pose)
+    total_loss(compute_losses(out, batch, LossConfig(), kmu, DELTA_SCALE), LossConfig()).backward()
+    for k, v in leaves.items():
+        assert v.grad is not None and v.grad.abs().sum() > 0, k

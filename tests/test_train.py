@@ -1,0 +1,314 @@
+"""Training: config files, the real-batch isolation, resume equivalence, outputs, evaluate, predictor, DDP."""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+import yaml
+from PIL import Image
+
+from bike8d.data.loader import RealDataset, SyntheticDataset, kappa_mu, load_split
+from bike8d.errors import Bike8dError
+from bike8d.evaluate import evaluate_checkpoint
+from bike8d.model.checkpoint import read_checkpoint
+from bike8d.model.network import build_network
+from bike8d.predictor import Predictor
+from bike8d.train import Config, collate, load_config, real_step, synthetic_step, train
+from tests.model.toydata import TINY_MODEL, make_real_set, make_synthetic_set
+
+ROOT = Path(__file__).resolve().parents[1]
+TINY_TRAIN = {
+    "epochs": 2,
+    "batch_size": 4,
+    "real_every": 2,
+    "checkpoint_every": 2,
+    "log_every": 1,
+    "progress": False,
+    "num_workers": 0,
+    "threads": 1,
+}
+SPEC_KEYS = {"mae", "mae_sym", "ar3d", "recall", "add", "ar2d", "n"}
+
+
+def tiny_yaml(path: Path, **train) -> Path:
+    path.write_text(yaml.safe_dump({"model": TINY_MODEL, "train": {**TINY_TRAIN, **train}}))
+    return path
+
+
+@pytest.fixture(scope="module")
+def sets(tmp_path_factory):
+    root = tmp_path_factory.mktemp("train")
+    return make_synthetic_set(root / "synth", n=24), make_real_set(root / "real", n=8)
+
+
+@pytest.fixture(scope="module")
+def full_run(sets, tmp_path_factory):
+    """One uninterrupted tiny run with real batches (reused by several tests)."""
+    synth, real = sets
+    out = tmp_path_factory.mktemp("run") / "full"
+    cfg = load_config(tiny_yaml(out.parent / "tiny.yaml"))
+    metrics = train(cfg, synth, str(out), real=real)
+    return out, metrics, cfg
+
+
+# --- configs ---------------------------------------------------------------------------------------
+@pytest.mark.parametrize("name", ["paper", "cpu", "quick"])
+def test_shipped_configs_load(name):
+    cfg = load_config(ROOT / "configs" / f"{name}.yaml")
+    assert isinstance(cfg, Config)
+    if name == "paper":
+        assert (
+            cfg.model.encoder,
+            cfg.model.crop_size,
+            cfg.train.lr,
+            cfg.train.batch_size,
+            cfg.train.epochs,
+        ) == ("sam_vit_b", 512, 1e-3, 10, 20)
+
+
+def test_config_errors_name_file_and_key(tmp_path):
+    p = tmp_path / "bad.yaml"
+    p.write_text("train:\n  learning_rate: 0.1\n")
+    with pytest.raises(Bike8dError, match=r"bad\.yaml: train: unknown config key 'learning_rate'"):
+        load_config(p)
+    p.write_text("optimiser: {}\n")
+    with pytest.raises(Bike8dError, match=r"bad\.yaml: unknown config key 'optimiser'"):
+        load_config(p)
+    p.write_text("train:\n  epochs: many\n")
+    with pytest.raises(Bike8dError, match=r"bad\.yaml: train: epochs: expected int"):
+        load_config(p)
+    with pytest.raises(Bike8dError, match=r"--set model\.depth: model: unknown config key 'depth'"):
+        load_config(None, ["model.depth=3"])
+    with pytest.raises(Bike8dError, match="cannot be read"):
+        load_config(tmp_path / "missing.yaml")
+    assert load_config(None, ["train.lr=1e-4", "loss.disabled=[ps]"]).loss.disabled == ["ps"]
+
+
+# --- data errors -----------------------------------------------------------------------------------
+def test_loader_errors(sets, tmp_path):
+    synth, real = sets
+    with pytest.raises(Bike8dError, match=r"annotations\.json.*(3D|pose8d)"):
+        load_split(real, "train", synthetic=True)
+    bad = Path(shutil.copytree(real, tmp_path / "badreal"))
+    d = json.loads((bad / "annotations.json").read_text())
+    d["annotations"][0]["keypoints"] = d["annotations"][0]["keypoints"][:30]
+    (bad / "annotations.json").write_text(json.dumps(d))
+    with pytest.raises(Bike8dError, match=r"annotations\.json.*keypoints"):
+        _, s = load_split(str(bad), "train", synthetic=False)
+        RealDataset(s, str(bad), 32, 32)
+    gone = Path(shutil.copytree(synth, tmp_path / "gone"))
+    os.remove(gone / "00000.png")
+    with pytest.raises(Bike8dError, match=r"00000\.png"):
+        _, s = load_split(str(gone), "train", synthetic=True)
+        SyntheticDataset(s, str(gone), 32, 32)
+
+
+def test_items_and_flip(sets):
+    synth, real = sets
+    _, s = load_split(synth, "train", synthetic=True)
+    item = SyntheticDataset(s, synth, 40, 24)[(0, 5)]
+    assert item["crop"].shape == (3, 40, 40) and item["crop"].dtype == torch.uint8
+    assert item["image"].shape == (3, 24, 24)
+    assert torch.equal(item["crop"], SyntheticDataset(s, synth, 40, 24)[(0, 5)]["crop"])  # seeded
+    _, r = load_split(real, "train", synthetic=False)
+    plain = RealDataset(r, real, 32, 32, flip_p=0.0)[(0, 0)]
+    flipped = RealDataset(r, real, 32, 32, flip_p=1.0)[(0, 0)]
+    # the flipped crop is the mirrored crop; keypoints mirror (u -> -u) and swap left/right
+    assert (
+        torch.equal(flipped["crop"], plain["crop"].flip(-1))
+        or (flipped["crop"].float() - plain["crop"].flip(-1).float()).abs().mean() < 2
+    )
+    from bike8d.kinematics.keypoints import FLIP_PERMUTATION
+
+    vis = plain["vis"] > 0
+    want = plain["kp2d"].clone()
+    want[:, 0] = -want[:, 0]
+    assert torch.allclose(flipped["kp2d"][list(FLIP_PERMUTATION)][vis], want[vis], atol=1e-5)
+
+
+# --- the paper's training strategy -----------------------------------------------------------------
+def test_real_batch_changes_only_its_modules(sets):
+    """A real batch leaves every other parameter, Adam moment and BN statistic bit-identical."""
+    synth, real = sets
+    torch.manual_seed(0)
+    cfg = load_config(None, [f"model.{k}={json.dumps(v)}" for k, v in TINY_MODEL.items()])
+    _, s = load_split(synth, "train", synthetic=True)
+    _, r = load_split(real, "train", synthetic=False)
+    net = build_network(cfg.model, torch.tensor(kappa_mu(s)))
+    opt = torch.optim.Adam(net.parameters(), lr=1e-2)
+    sds = SyntheticDataset(s, synth, 32, 32)
+    rds = RealDataset(r, real, 32, 32)
+    synthetic_step(net, opt, collate([sds[(i, i)] for i in range(4)]), cfg)  # every param now has Adam state
+    before = {k: v.clone() for k, v in net.state_dict().items()}
+    moments = {id(p): {k: v.clone() for k, v in opt.state[p].items()} for p in net.parameters()}
+    real_step(net, opt, collate([rds[(i, i)] for i in range(4)]), cfg)
+    groups = set(net.REAL_GROUPS)
+    changed, other = [], []
+    for k, v in net.state_dict().items():
+        (changed if k.split(".", 1)[0] in groups else other).append((k, torch.equal(v, before[k])))
+    assert all(same for _, same in other), [k for k, same in other if not same]
+    assert not all(same for _, same in changed)  # the real modules did move
+    assert any(not same for k, same in changed if "running_mean" in k)  # and their BN stats
+    real_ids = {id(p) for p in net.real_parameters()}
+    for p in net.parameters():
+        if id(p) not in real_ids:
+            for k, v in opt.state[p].items():
+                assert torch.equal(v, moments[id(p)][k])
+    assert {n.split(".", 1)[0] for n, p in net.named_parameters() if id(p) in real_ids} == {
+        "encoder_k",
+        "encoder_t",
+        "adaptor_k",
+        "l_k",
+        "dec_2dk",
+        "adaptor_t",
+        "dec_aux",
+    }
+
+
+def test_full_run_outputs(full_run, sets):
+    out, metrics, cfg = full_run
+    for name in (
+        "last.safetensors",
+        "best.safetensors",
+        "metrics.json",
+        "predictions.json",
+        "train_summary.json",
+    ):
+        assert (out / name).is_file(), name
+    m = json.loads((out / "metrics.json").read_text())
+    assert SPEC_KEYS <= set(m) and m["n"] == 6 and m == json.loads(json.dumps(metrics))
+    preds = json.loads((out / "predictions.json").read_text())
+    assert len(preds) == 6 and {
+        "image_id",
+        "bbox",
+        "pose8d",
+        "keypoints_3d",
+        "keypoints_2d",
+        "heading",
+    } <= set(preds[0])
+    assert list(out.glob("tb/events.*"))
+    tensors, meta = read_checkpoint(out / "last.safetensors")
+    assert meta["state"]["step"] == 8 and meta["state"]["real_step"] == 4
+    assert meta["config"]["model"]["crop_size"] == 32 and len(meta["kappa_mu"]) == 11
+
+
+def test_resume_after_kill_matches_uninterrupted_run(full_run, sets, tmp_path):
+    synth, real = sets
+    full, _, _ = full_run
+    out = tmp_path / "resumed"
+    cfg_file = tiny_yaml(tmp_path / "tiny.yaml")
+    train(load_config(cfg_file, ["train.max_steps=3"]), synth, str(out), real=real)  # "killed" mid-epoch
+    with pytest.raises(Bike8dError, match="--resume"):
+        train(load_config(cfg_file), synth, str(out), real=real)
+    train(load_config(cfg_file), synth, str(out), real=real, resume=True)
+    a, _ = read_checkpoint(full / "last.safetensors")
+    b, _ = read_checkpoint(out / "last.safetensors")
+    assert set(a) == set(b)
+    for k in a:
+        if k != "rng.torch":
+            assert torch.allclose(a[k].float(), b[k].float(), rtol=1e-5, atol=1e-6), k
+    assert json.loads((out / "metrics.json").read_text())["mae"] == pytest.approx(
+        json.loads((full / "metrics.json").read_text())["mae"], rel=1e-4, abs=1e-5
+    )
+
+
+def test_evaluate_and_predictor(full_run, sets, tmp_path, caplog):
+    synth, _ = sets
+    run, _, _ = full_run
+    m = evaluate_checkpoint(run, synth, tmp_path / "ev")
+    assert SPEC_KEYS <= set(m) and m["n"] == 6
+    assert m["mae"] == pytest.approx(json.loads((run / "metrics.json").read_text())["mae"], rel=1e-5)
+    r = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "bike8d.cli",
+            "evaluate",
+            "--checkpoint",
+            str(run),
+            "--data",
+            synth,
+            "--out",
+            str(tmp_path / "cli"),
+        ],
+        capture_output=True,
+        text=True,
+        env=_env(),
+    )
+    assert r.returncode == 0, r.stderr
+    assert (tmp_path / "cli" / "predictions.json").is_file() and (tmp_path / "cli" / "metrics.json").is_file()
+    p = Predictor.from_checkpoint(run / "best.safetensors")
+    img = np.asarray(Image.open(Path(synth) / "00000.png").convert("RGB"))
+    boxes = [[30, 30, 30, 25], [10, 20, 40, 40]]
+    with caplog.at_level("INFO", logger="bike8d.predictor"):
+        out = p.predict(img, boxes)
+    assert "no intrinsics K given: using the SPEC default camera scaled to 96x96" in caplog.text
+    assert len(out) == 2 and set(out[0]["pose8d"]) == {
+        "theta_p",
+        "theta_s",
+        "theta_x",
+        "theta_y",
+        "theta_z",
+        "t_x",
+        "t_y",
+        "t_z",
+    }
+    assert np.asarray(out[0]["keypoints_3d"]).shape == (11, 3) and np.asarray(
+        out[0]["keypoints_2d"]
+    ).shape == (11, 2)
+    K = np.array([[2 * 150.0, 0, 48], [0, 2 * 150.0, 48], [0, 0, 1]])  # twice the default focal length
+    far = p.predict(img, boxes, K=K)
+    C = -0.75, -12.0
+    z0, z1 = out[0]["pose8d"]["t_z"] - C[1], far[0]["pose8d"]["t_z"] - C[1]
+    assert z1 == pytest.approx(2 * z0, rel=1e-4)  # same apparent size, twice the focal length: twice as far
+    with pytest.raises(Bike8dError, match="uint8"):
+        p.predict(img.astype(float), boxes)
+
+
+def _env():
+    env = dict(os.environ, OMP_NUM_THREADS="1")
+    env["PYTHONPATH"] = str(ROOT) + os.pathsep + env.get("PYTHONPATH", "")
+    return env
+
+
+@pytest.mark.slow
+def test_ddp_two_processes(sets, tmp_path):
+    synth, real = sets
+    cfg = tiny_yaml(tmp_path / "tiny.yaml", epochs=1)
+    torchrun = Path(sys.executable).with_name("torchrun")
+    r = subprocess.run(
+        [
+            str(torchrun),
+            "--nproc-per-node",
+            "2",
+            "--master-port",
+            "29731",
+            "-m",
+            "bike8d.cli",
+            "train",
+            "--config",
+            str(cfg),
+            "--data",
+            synth,
+            "--real",
+            real,
+            "--out",
+            str(tmp_path / "ddp"),
+        ],
+        capture_output=True,
+        text=True,
+        env=_env(),
+        timeout=300,
+    )
+    assert r.returncode == 0, r.stderr[-3000:]
+    _, meta = read_checkpoint(tmp_path / "ddp" / "last.safetensors")
+    assert meta["state"]["step"] == 2  # 18 samples / (4 x 2 processes) = 2 steps per epoch
+    assert json.loads((tmp_path / "ddp" / "metrics.json").read_text())["n"] == 6
