@@ -3,7 +3,7 @@
 Stages, each resumable (a stage that finished leaves a marker and is skipped on a re-run; synthesis
 and training resume mid-way by themselves):
 
-    synth  ->  train  ->  evaluate  ->  baseline (GT 2D + noise, and the network's 2D)  ->  report
+    synth -> train -> evaluate -> baseline (GT 2D + noise, and the network's 2D) -> trivial -> report
 
 `--quick` is a small synthetic set and `configs/quick.yaml` (about 20 minutes on 2 cores);
 `--full` is the paper's recipe (`--preset paper`, `configs/paper.yaml`; a GPU machine and the SAM
@@ -87,6 +87,17 @@ class Stages:
         log.info("stage %s: %.0f s", name, time.time() - t0)
 
 
+def write_trivial(data: str, path: str, split: str = "val") -> None:
+    """Predictions of the trivial predictor (every parameter at its domain centre) for a split."""
+    from bike8d.data.loader import kappa_mu, load_split
+    from bike8d.evaluate import trivial_predictions, write_json_atomic
+
+    _, train_samples = load_split(data, "train", synthetic=True)
+    _, samples = load_split(data, split, synthetic=True)
+    os.makedirs(os.path.dirname(path), exist_ok=True)
+    write_json_atomic(path, trivial_predictions(samples, kappa_mu(train_samples)))
+
+
 def reproduce(scale: str, work: str) -> str:
     """Run every stage of a recipe into `work`; returns the report's path."""
     recipe = RECIPES[scale]
@@ -107,6 +118,8 @@ def reproduce(scale: str, work: str) -> str:
     stages.run("baseline", lambda: _run(["baseline", "--data", data, "--out", base, "--sigma",
                                          str(recipe.baseline_sigma), "--keypoints-from",
                                          os.path.join(eval_dir, "predictions.json")]))
+    trivial = os.path.join(work, "trivial", "predictions.json")
+    stages.run("trivial", lambda: write_trivial(data, trivial))
     report_dir = os.path.join(work, "report")
 
     def report():
@@ -116,7 +129,8 @@ def reproduce(scale: str, work: str) -> str:
                    Method(f"rigid template + PnP, GT 2D σ={recipe.baseline_sigma:g}px",
                           os.path.join(base, "gt_noise", "predictions.json"), is_articulated=False),
                    Method("rigid template + PnP, network 2D",
-                          os.path.join(base, "network_kp", "predictions.json"), is_articulated=False)]
+                          os.path.join(base, "network_kp", "predictions.json"), is_articulated=False),
+                   Method("trivial (domain centres)", trivial)]
         write_report(report_dir, os.path.join(data, "annotations.json"), methods,
                      log_dir=run_dir, title=f"bike8d reproduce --{scale}")
 

@@ -18,7 +18,8 @@ def test_reproduce_tiny_end_to_end_and_resume(tmp_path, monkeypatch):
     assert path == os.path.join(work, "report", "report.md")
     text = open(path).read()
     assert "Table 1" in text and "rigid template + PnP" in text
-    for stage in ("synth", "train", "evaluate", "baseline", "report"):
+    assert "trivial (domain centres)" in text
+    for stage in ("synth", "train", "evaluate", "baseline", "trivial", "report"):
         assert os.path.exists(os.path.join(work, ".stages", f"{stage}.done"))
     # A re-run skips every finished stage: the report is not rewritten.
     before = os.stat(path).st_mtime_ns
