@@ -1,7 +1,8 @@
 # The default on a 2-core CPU: a compact conv encoder trained from scratch, crop 192, image 128.
-# Sized for a few thousand frames in about an hour (measured: see docs/results.md):
-#   OMP_NUM_THREADS=2 bike8d train --config configs/cpu.yaml --data DATA --out runs/cpu
-# (OMP_NUM_THREADS=1 when other work shares the cores.)
+# Sized for 10,000 rendered frames (7,500 train) in about an hour (measured: see docs/results.md):
+#   bike8d synth --out DATA --num 10000 --seed 11 --rider-fraction 0.3
+#   OMP_NUM_THREADS=1 bike8d train --config configs/cpu.yaml --data DATA --out runs/cpu
+# (OMP_NUM_THREADS=2 only when nothing else runs: two threads on a busy core slow every step.)
 model:
   encoder: conv
   crop_size: 192             # I_b side, px (paper 512)
@@ -29,7 +30,7 @@ loss:                        # the paper's weights
   beta_aux: 0.2
   disabled: []
 train:
-  epochs: 50                 # ~150k samples on a 3,000-frame training split
+  epochs: 16                 # 120k samples on a 7,500-frame training split
   batch_size: 16
   lr: 1.0e-3                 # Adam (paper 1e-3), cosine decay from here
   lr_schedule: cosine
