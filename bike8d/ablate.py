@@ -31,7 +31,8 @@ def ablate(config: str, data: str, out: str, rows: tuple[str, ...] = tuple(ABLAT
         if os.path.exists(metrics_path):
             log.info("ablation %s: finished before, reading %s", row, metrics_path)
         else:
-            cfg = dataclasses.replace(base, loss=dataclasses.replace(base.loss, disabled=list(ABLATIONS[row])))
+            loss = dataclasses.replace(base.loss, disabled=list(ABLATIONS[row]))
+            cfg = dataclasses.replace(base, loss=loss)
             resume = os.path.exists(os.path.join(run, "last.safetensors"))
             log.info("ablation %s: training with loss.disabled=%s%s", row, list(ABLATIONS[row]),
                      " (resuming)" if resume else "")
