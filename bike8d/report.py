@@ -309,23 +309,34 @@ def read_scalars(log_dir: str) -> dict[str, list[tuple[int, float]]]:
     return {k: sorted(v) for k, v in out.items()}
 
 
+# Panels of the training-curve figure: (title, tag prefixes or names, log scale).
+CURVE_PANELS = (
+    ("training loss terms", ("train/R", "train/T", "train/ps", "train/3D", "train/2DK", "train/2Dcon",
+                             "train/aux", "train/total"), True),
+    ("validation loss terms", ("val/loss_",), True),
+    ("validation MAE, angles (deg)", ("val/mae/theta_", "val/mae_sym/theta_p", "val/heading/mae_deg"), False),
+    ("validation MAE, translation (m) and ADD", ("val/mae/t_", "val/add"), False),
+    ("validation recall / AR (%)", ("val/ar3d/", "val/recall/", "val/ar2d/crop/px20"), False),
+)
+
+
 def figure_training_curves(log_dir: str, out_png: str) -> str | None:
-    """Training loss terms and validation metrics against step, from TensorBoard scalars."""
+    """Loss terms and validation metrics against step (TensorBoard scalars), one panel a group."""
     scalars = read_scalars(log_dir)
-    if not scalars:
+    panels = [(title, [t for t in sorted(scalars) if any(t.startswith(p) for p in prefixes)], log_y)
+              for title, prefixes, log_y in CURVE_PANELS]
+    panels = [p for p in panels if p[1]]
+    if not panels:
         return None
     plt = _plt()
-    groups: dict[str, list[str]] = {}
-    for tag in sorted(scalars):
-        groups.setdefault(tag.split("/")[0], []).append(tag)
-    fig, axes = plt.subplots(1, len(groups), figsize=(5 * len(groups), 3.5), squeeze=False)
-    for ax, (group, tags) in zip(axes[0], groups.items()):
+    fig, axes = plt.subplots(1, len(panels), figsize=(4.2 * len(panels), 3.4), squeeze=False)
+    for ax, (title, tags, log_y) in zip(axes[0], panels):
         for tag in tags:
             s, v = zip(*scalars[tag])
-            ax.plot(s, v, label=tag.split("/", 1)[-1], lw=1)
-        ax.set_title(group, fontsize=9)
+            ax.plot(s, v, label=tag.split("/", 1)[1], lw=1, marker="." if len(s) < 30 else None)
+        ax.set_title(title, fontsize=9)
         ax.set_xlabel("step", fontsize=7)
-        if group.startswith("loss"):
+        if log_y:
             ax.set_yscale("log")
         ax.legend(fontsize=5, ncol=2)
         ax.tick_params(labelsize=6)

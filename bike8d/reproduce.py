@@ -36,8 +36,9 @@ class Recipe:
 
 
 RECIPES = {
-    "quick": Recipe("quick", ("--num", "600", "--seed", "1", "--rider-fraction", "0.3", "--size", "512",
-                              "--workers", "2"), "quick.yaml"),
+    # 3,000 frames: the quick model generalises far better than on a few hundred (same samples seen).
+    "quick": Recipe("quick", ("--num", "3000", "--seed", "1", "--rider-fraction", "0.3", "--size", "512"),
+                    "quick.yaml", train_overrides=("train.epochs=12",)),
     "full": Recipe("full", ("--preset", "paper", "--seed", "1", "--workers", str(os.cpu_count() or 1)),
                    "paper.yaml"),
 }
