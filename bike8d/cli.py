@@ -184,8 +184,11 @@ def build_parser() -> argparse.ArgumentParser:
     s.set_defaults(fn=_baseline)
 
     s = sub.add_parser("report", help="tables and figures from a run folder")
-    s.add_argument("run", help="run folder")
+    s.add_argument("run", help="a `bike8d reproduce` work folder or a `bike8d train` run folder")
     s.add_argument("--out", default=None, help="report folder (default: RUN/report)")
+    s.add_argument("--data", default=None, help="dataset of a train run (default: its train_summary.json)")
+    s.add_argument("--baseline", default=None, help="a `bike8d baseline` output folder to add as rows")
+    s.add_argument("--ablation", default=None, help="a `bike8d ablate` output folder: Table 4")
     s.set_defaults(fn=_report)
 
     s = sub.add_parser("ablate", help="train and evaluate the paper's ablation rows")

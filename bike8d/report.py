@@ -431,3 +431,49 @@ def _write_atomic(path: str, text: str) -> None:
     with open(tmp, "w") as f:
         f.write(text)
     os.replace(tmp, path)
+
+
+def work_folder_inputs(work: str) -> tuple[str, list[Method], str]:
+    """(dataset, table rows, TensorBoard folder) of a `bike8d reproduce` work folder."""
+    base = os.path.join(work, "baseline")
+    sigma = ""
+    gt_noise_metrics = os.path.join(base, "gt_noise", "metrics.json")
+    if os.path.exists(gt_noise_metrics):
+        info = read_json(gt_noise_metrics, "baseline metrics").get("baseline", {})
+        sigma = f" σ={info.get('sigma_px', '?')}px"
+    methods = [Method("bike8d (ours, 8D)", os.path.join(work, "evaluate", "predictions.json")),
+               Method(f"rigid template + PnP, GT 2D{sigma}",
+                      os.path.join(base, "gt_noise", "predictions.json"), is_articulated=False),
+               Method("rigid template + PnP, network 2D",
+                      os.path.join(base, "network_kp", "predictions.json"), is_articulated=False),
+               Method("trivial (domain centres)", os.path.join(work, "trivial", "predictions.json"))]
+    return os.path.join(work, "data"), [m for m in methods if os.path.exists(m.predictions)], \
+        os.path.join(work, "run", "tb")
+
+
+def report_from_cli(args) -> None:
+    """`bike8d report RUN`: RUN is a `bike8d reproduce` work folder or a `bike8d train` run folder."""
+    run = args.run
+    if os.path.isdir(os.path.join(run, ".stages")):  # a reproduce work folder: everything is known
+        data, methods, log_dir = work_folder_inputs(run)
+    else:
+        summary = os.path.join(run, "train_summary.json")
+        data = args.data
+        if data is None and os.path.exists(summary):
+            data = read_json(summary, "run summary").get("data")
+        if not data:
+            raise Bike8dError(f"{run}: no train_summary.json naming its dataset; pass --data DIR")
+        methods = [Method("bike8d (ours, 8D)", os.path.join(run, "predictions.json"))]
+        log_dir = os.path.join(run, "tb")
+    if args.baseline:
+        for sub, name in (("gt_noise", "rigid template + PnP, GT 2D + noise"),
+                          ("network_kp", "rigid template + PnP, network 2D")):
+            path = os.path.join(args.baseline, sub, "predictions.json")
+            if os.path.exists(path):
+                methods.append(Method(name, path, is_articulated=False))
+    ablation = read_json(os.path.join(args.ablation, "ablation.json"), "ablation results") \
+        if args.ablation else None
+    out = args.out or os.path.join(run, "report")
+    path = write_report(out, os.path.join(data, "annotations.json"), methods, log_dir=log_dir,
+                        ablation=ablation, title=f"bike8d report: {os.path.basename(os.path.abspath(run))}")
+    print(f"report: {os.path.abspath(path)}")

@@ -124,16 +124,11 @@ def reproduce(scale: str, work: str) -> str:
     report_dir = os.path.join(work, "report")
 
     def report():
-        from bike8d.report import Method, write_report
+        from bike8d.report import work_folder_inputs, write_report
 
-        methods = [Method("bike8d (ours, 8D)", os.path.join(eval_dir, "predictions.json")),
-                   Method(f"rigid template + PnP, GT 2D σ={recipe.baseline_sigma:g}px",
-                          os.path.join(base, "gt_noise", "predictions.json"), is_articulated=False),
-                   Method("rigid template + PnP, network 2D",
-                          os.path.join(base, "network_kp", "predictions.json"), is_articulated=False),
-                   Method("trivial (domain centres)", trivial)]
-        write_report(report_dir, os.path.join(data, "annotations.json"), methods,
-                     log_dir=run_dir, title=f"bike8d reproduce --{scale}")
+        gt_data, methods, log_dir = work_folder_inputs(work)
+        write_report(report_dir, os.path.join(gt_data, "annotations.json"), methods, log_dir=log_dir,
+                     title=f"bike8d reproduce --{scale}")
 
     stages.run("report", report)
     return os.path.join(report_dir, "report.md")

@@ -433,14 +433,14 @@ def train(cfg: Config, data: str, out: str, real: str | None = None, resume: boo
     result: dict = {}
     if rank == 0:
         if not stop:
-            result = finish(net, val_ds, cfg, device, gt, out_dir, state)
+            result = finish(net, val_ds, cfg, device, gt, out_dir, state, data)
         writer.close()
     if world > 1:
         dist.barrier()
     return result
 
 
-def finish(net, val_ds, cfg: Config, device, gt: dict, out_dir: Path, state: dict) -> dict:
+def finish(net, val_ds, cfg: Config, device, gt: dict, out_dir: Path, state: dict, data: str) -> dict:
     """Final validation on the whole val split with the best checkpoint: predictions.json, metrics.json."""
     best = out_dir / BEST
     if best.exists():
@@ -456,6 +456,7 @@ def finish(net, val_ds, cfg: Config, device, gt: dict, out_dir: Path, state: dic
             "epochs": state["epoch"],
             "train_seconds": state["train_seconds"],
             "samples": state["step"] * cfg.train.batch_size * max(1, _world()),
+            "data": os.path.abspath(data),  # the dataset trained and validated on (for `bike8d report`)
         },
     )
     log.info("wrote %s", out_dir / "metrics.json")

@@ -21,6 +21,14 @@ def test_reproduce_tiny_end_to_end_and_resume(tmp_path, monkeypatch):
     assert "trivial (domain centres)" in text
     for stage in ("synth", "train", "evaluate", "baseline", "trivial", "report"):
         assert os.path.exists(os.path.join(work, ".stages", f"{stage}.done"))
+    # `bike8d report` on the work folder and on the train run folder (dataset from its summary).
+    from bike8d.cli import main
+
+    assert main(["report", work, "--out", str(tmp_path / "r1")]) == 0
+    assert "trivial (domain centres)" in (tmp_path / "r1" / "report.md").read_text()
+    assert main(["report", os.path.join(work, "run"), "--out", str(tmp_path / "r2"),
+                 "--baseline", os.path.join(work, "baseline")]) == 0
+    assert "rigid template + PnP, network 2D" in (tmp_path / "r2" / "report.md").read_text()
     # A re-run skips every finished stage: the report is not rewritten.
     before = os.stat(path).st_mtime_ns
     assert rp.reproduce("quick", work) == path
