@@ -4,48 +4,26 @@ import json
 
 import numpy as np
 import pytest
-from PIL import Image
 
-from bike8d.geometry import Camera, project
 from bike8d.kinematics import heading, repose
-from bike8d.kinematics.pose import PARAMS, pose_to_dict, sample_uniform
+from bike8d.kinematics.pose import PARAMS, pose_to_dict
 from bike8d.metrics import compute_metrics
 from bike8d.report import Method, table_ablation, table_mae, write_report
-
-KC = np.array([
-    [0.45, -1.02, 0.21], [0.45, -1.02, -0.21], [0.62, -0.35, 0.0], [0.40, -0.90, 0.0], [0.46, -0.72, 0.0],
-    [0.17, -0.28, -0.11], [-0.17, -0.28, 0.11], [0.0, -0.28, 0.0], [-0.2, -0.98, 0.0], [0.0, 0.0, 0.0],
-    [-0.41, -0.35, 0.0],
-])
+from tests.model.toydata import make_synthetic_set
 
 
 def make_set(root, n=12, seed=0):
-    """A tiny SPEC §5 set with blank RGBA images (no renderer needed) and noisy predictions."""
+    """A tiny SPEC §5 set (tests.model.toydata, no renderer) and noisy predictions for it."""
+    make_synthetic_set(root, n=n, seed=seed)
+    gt = json.loads((root / "annotations.json").read_text())
     rng = np.random.default_rng(seed)
-    cam = Camera.default(128)
-    poses = sample_uniform(rng, n)
-    images, anns, preds = [], [], []
-    for i, p in enumerate(poses):
-        k3 = repose(KC, p)
-        uv = project(k3, cam.K, cam.C)
-        x0, y0 = uv.min(0)
-        x1, y1 = uv.max(0)
-        Image.new("RGBA", (128, 128), (200, 30, 30, 255)).save(root / f"{i}.png")
-        images.append({"id": i, "file_name": f"{i}.png", "width": 128, "height": 128,
-                       "camera": cam.to_json()})
-        kp = np.c_[uv, np.full(11, 2.0)]
-        anns.append({"id": i, "image_id": i, "category_id": 1, "bbox": [x0, y0, x1 - x0, y1 - y0],
-                     "area": 1.0, "iscrowd": 0, "num_keypoints": 11, "keypoints": kp.ravel().tolist(),
-                     "pose8d": pose_to_dict(p), "keypoints_3d": k3.tolist(),
-                     "keypoints_3d_canonical": KC.tolist(),
-                     "box3d_canonical": {"min": [-0.75, -1.1, -0.3], "max": [0.95, 0.0, 0.3]},
-                     "bike_id": "test", "rider_id": None, "split": "val" if i % 2 else "train"})
+    preds = []
+    for a in gt["annotations"]:
+        kc = np.array(a["keypoints_3d_canonical"])
+        p = np.array([a["pose8d"][k] for k in PARAMS])
         q = p + rng.normal(size=8) * np.array([20, 10, 1, 5, 1, 0.02, 0.02, 0.2])
-        preds.append({"image_id": i, "bbox": anns[-1]["bbox"], "pose8d": pose_to_dict(q),
-                      "keypoints_3d": repose(KC, q).tolist(), "heading": heading(KC, q).tolist()})
-    gt = {"images": images, "annotations": anns,
-          "categories": [{"id": 1, "name": "bicycle", "keypoints": [], "skeleton": []}]}
-    (root / "annotations.json").write_text(json.dumps(gt))
+        preds.append({"image_id": a["image_id"], "bbox": a["bbox"], "pose8d": pose_to_dict(q),
+                      "keypoints_3d": repose(kc, q).tolist(), "heading": heading(kc, q).tolist()})
     (root / "predictions.json").write_text(json.dumps(preds))
     return gt, preds
 
@@ -63,7 +41,7 @@ def test_report_tables_carry_the_metrics(tmp_path):
     for fig in ("qualitative.png", "histograms.png", "error_vs.png"):
         assert (tmp_path / "rep" / fig).stat().st_size > 1000
         assert fig in text
-    assert m["n"] == 6  # the val split only
+    assert m["n"] == sum(a["split"] == "val" for a in gt["annotations"]) > 0  # the val split only
 
 
 def test_rigid_rows_leave_articulation_blank():
