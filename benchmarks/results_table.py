@@ -14,33 +14,15 @@ from pathlib import Path
 
 from bike8d.evaluate import trivial_metrics
 from bike8d.kinematics.pose import PARAMS
+from bike8d.report import PAPER_ADD, PAPER_AR2D, PAPER_AR3D, PAPER_MAE, PAPER_RECALL
 
-# PAPER_NOTES.md: the paper's synthetic validation results.
+# PAPER_NOTES.md: the paper's synthetic validation results, flattened from the report's tables.
 PAPER = {
-    "mae.theta_x": 1.91,
-    "mae.theta_y": 6.02,
-    "mae.theta_z": 1.24,
-    "mae.t_x": 0.022,
-    "mae.t_y": 0.020,
-    "mae.t_z": 0.251,
-    "mae.theta_p": 30.98,
-    "mae.theta_s": 25.27,
-    "ar3d.iou10": 99.20,
-    "ar3d.iou25": 91.50,
-    "ar3d.iou50": 59.40,
-    "recall.5deg5cm": 5.03,
-    "recall.10deg10cm": 20.42,
-    "recall.40deg20cm": 45.23,
-    "recall.60deg30cm": 64.41,
-    "add": 0.271,
-    "ar2d.crop.px5": 22.53,
-    "ar2d.crop.px10": 48.74,
-    "ar2d.crop.px20": 78.77,
-    "ar2d.crop.px30": 91.33,
-    "ar2d.image.px5": 7.68,
-    "ar2d.image.px10": 23.72,
-    "ar2d.image.px20": 52.76,
-    "ar2d.image.px30": 70.53,
+    **{f"mae.{k}": v for k, v in PAPER_MAE.items()},
+    **{f"ar3d.{k}": v for k, v in PAPER_AR3D.items()},
+    **{f"recall.{k}": v for k, v in PAPER_RECALL.items()},
+    "add": PAPER_ADD,
+    **{f"ar2d.{s}.{k}": v for s in ("crop", "image") for k, v in PAPER_AR2D[s].items()},
 }
 ROWS = (
     [f"mae.{p}" for p in PARAMS]
