@@ -204,6 +204,8 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--quick", action="store_true", help="small set, about 20 minutes on 2 cores")
     g.add_argument("--full", action="store_true", help="the paper's scale")
     s.add_argument("--out", default=None, help="work folder (default: runs/reproduce-quick|full)")
+    s.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a training config field, e.g. model.sam_checkpoint=PATH")
     s.set_defaults(fn=_reproduce)
     return p
 

@@ -99,9 +99,25 @@ def write_trivial(data: str, path: str, split: str = "val") -> None:
     write_json_atomic(path, trivial_predictions(samples, kappa_mu(train_samples)))
 
 
-def reproduce(scale: str, work: str) -> str:
-    """Run every stage of a recipe into `work`; returns the report's path."""
+def preflight(config: str, overrides: list[str]) -> None:
+    """Fail before hours of rendering when the training config cannot run (e.g. no SAM checkpoint)."""
+    from bike8d.train import load_config
+
+    cfg = load_config(config, overrides)
+    if cfg.model.encoder == "sam_vit_b" and not os.path.isfile(cfg.model.sam_checkpoint):
+        raise Bike8dError(f"{config}: model.sam_checkpoint {cfg.model.sam_checkpoint!r} does not exist; "
+                          "download SAM's sam_vit_b_01ec64.pth and pass "
+                          "--set model.sam_checkpoint=/path/to/sam_vit_b_01ec64.pth")
+
+
+def reproduce(scale: str, work: str, overrides: list[str] = ()) -> str:
+    """Run every stage of a recipe into `work`; returns the report's path.
+
+    `overrides` are `bike8d train --set` items added to the recipe's own.
+    """
     recipe = RECIPES[scale]
+    train_sets = [*recipe.train_overrides, *overrides]
+    preflight(config_path(recipe.config), train_sets)
     os.makedirs(work, exist_ok=True)
     data = os.path.join(work, "data")
     run_dir = os.path.join(work, "run")
@@ -111,7 +127,7 @@ def reproduce(scale: str, work: str) -> str:
 
     stages.run("synth", lambda: _run(["synth", "--out", data, *recipe.synth_args]))
     resume = ["--resume"] if os.path.isdir(run_dir) and os.listdir(run_dir) else []
-    sets = [a for kv in recipe.train_overrides for a in ("--set", kv)]
+    sets = [a for kv in train_sets for a in ("--set", kv)]
     stages.run("train", lambda: _run(["train", "--config", config_path(recipe.config), "--data", data,
                                       "--out", run_dir, *resume, *sets]))
     stages.run("evaluate", lambda: _run(["evaluate", "--checkpoint", run_dir, "--data", data,
@@ -137,5 +153,5 @@ def reproduce(scale: str, work: str) -> str:
 def reproduce_from_cli(args) -> None:
     scale = "quick" if args.quick else "full"
     work = args.out or os.path.join("runs", f"reproduce-{scale}")
-    path = reproduce(scale, work)
+    path = reproduce(scale, work, args.set)
     print(f"report: {os.path.abspath(path)}")

@@ -41,3 +41,11 @@ def test_configs_are_found():
 
     with pytest.raises(Bike8dError, match="nope.yaml"):
         rp.config_path("nope.yaml")
+
+
+def test_full_refuses_early_without_the_sam_checkpoint(tmp_path):
+    from bike8d.errors import Bike8dError
+
+    with pytest.raises(Bike8dError, match="sam_vit_b_01ec64.pth"):
+        rp.reproduce("full", str(tmp_path / "w"), ["model.sam_checkpoint=/nowhere/sam.pth"])
+    assert not (tmp_path / "w" / "data").exists()  # nothing rendered
