@@ -155,6 +155,17 @@ def trivial_predictions(samples, kappa_mu) -> list[dict]:
     ]
 
 
+def write_trivial_predictions(data: str, path: str, split: str = "val") -> str:
+    """Write the trivial predictor's predictions.json for a split (kappa_mu from the train split)."""
+    from bike8d.data.loader import kappa_mu
+
+    _, train_samples = load_split(data, "train", synthetic=True)
+    _, samples = load_split(data, split, synthetic=True)
+    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
+    write_json_atomic(path, trivial_predictions(samples, kappa_mu(train_samples)))
+    return path
+
+
 def trivial_metrics(data: str, split: str = "val") -> dict:
     """SPEC §7 metrics of the trivial predictor on a dataset split (kappa_mu from its train split)."""
     from bike8d.data.loader import kappa_mu

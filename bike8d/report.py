@@ -465,6 +465,11 @@ def report_from_cli(args) -> None:
             raise Bike8dError(f"{run}: no train_summary.json naming its dataset; pass --data DIR")
         methods = [Method("bike8d (ours, 8D)", os.path.join(run, "predictions.json"))]
         log_dir = os.path.join(run, "tb")
+        from bike8d.evaluate import write_trivial_predictions
+
+        trivial = write_trivial_predictions(data, os.path.join(args.out or os.path.join(run, "report"),
+                                                                "trivial_predictions.json"))
+        methods.append(Method("trivial (domain centres)", trivial))
     if args.baseline:
         for sub, name in (("gt_noise", "rigid template + PnP, GT 2D + noise"),
                           ("network_kp", "rigid template + PnP, network 2D")):

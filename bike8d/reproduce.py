@@ -20,6 +20,7 @@ from dataclasses import dataclass
 from importlib import resources
 
 from bike8d.errors import Bike8dError
+from bike8d.evaluate import write_trivial_predictions
 
 log = logging.getLogger(__name__)
 
@@ -88,17 +89,6 @@ class Stages:
         log.info("stage %s: %.0f s", name, time.time() - t0)
 
 
-def write_trivial(data: str, path: str, split: str = "val") -> None:
-    """Predictions of the trivial predictor (every parameter at its domain centre) for a split."""
-    from bike8d.data.loader import kappa_mu, load_split
-    from bike8d.evaluate import trivial_predictions, write_json_atomic
-
-    _, train_samples = load_split(data, "train", synthetic=True)
-    _, samples = load_split(data, split, synthetic=True)
-    os.makedirs(os.path.dirname(path), exist_ok=True)
-    write_json_atomic(path, trivial_predictions(samples, kappa_mu(train_samples)))
-
-
 def preflight(config: str, overrides: list[str]) -> None:
     """Fail before hours of rendering when the training config cannot run (e.g. no SAM checkpoint)."""
     from bike8d.train import load_config
@@ -136,7 +126,7 @@ def reproduce(scale: str, work: str, overrides: list[str] = ()) -> str:
                                          str(recipe.baseline_sigma), "--keypoints-from",
                                          os.path.join(eval_dir, "predictions.json")]))
     trivial = os.path.join(work, "trivial", "predictions.json")
-    stages.run("trivial", lambda: write_trivial(data, trivial))
+    stages.run("trivial", lambda: write_trivial_predictions(data, trivial))
     report_dir = os.path.join(work, "report")
 
     def report():
