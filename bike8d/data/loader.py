@@ -23,6 +23,7 @@ import numpy as np
 import torch
 from PIL import Image
 
+from bike8d.data import coco, composite
 from bike8d.errors import Bike8dError
 from bike8d.geometry.crop import box_info, crop_points, normalise_crop, warp_crop
 from bike8d.kinematics.keypoints import FLIP_PERMUTATION, NUM_KEYPOINTS
@@ -31,21 +32,6 @@ from bike8d.kinematics.keypoints import FLIP_PERMUTATION, NUM_KEYPOINTS
 # torch training step ~50x (45 ms -> 2-5 s) on this 2-core machine. Data parallelism comes from DataLoader
 # workers instead.
 cv2.setNumThreads(1)
-
-# These import the synth helper's modules lazily so the loader can be imported (and unit-tested) alone.
-
-
-def _coco():
-    from bike8d.data import coco
-
-    return coco
-
-
-def _composite():
-    from bike8d.data import composite
-
-    return composite
-
 
 def check_samples(samples, root: str, *, synthetic: bool) -> None:
     """Bike8dError naming the dataset file and field for samples the loader cannot use."""
@@ -163,7 +149,7 @@ class SyntheticDataset(torch.utils.data.Dataset):
     ):
         check_samples(samples, root, synthetic=True)
         self.samples, self.crop_size, self.image_size = list(samples), crop_size, image_size
-        self.backgrounds = _composite().Backgrounds(backgrounds)
+        self.backgrounds = composite.Backgrounds(backgrounds)
         self.augment, self.augment_p, self.augment_degrees = augment, augment_p, augment_degrees
         self.background_scale = background_scale
         self._cache: list | None = [self._foreground(i) for i in range(len(self.samples))] if cache else None
@@ -201,23 +187,22 @@ class SyntheticDataset(torch.utils.data.Dataset):
         s = self.samples[index]
         rng = np.random.default_rng(seed)
         fg_crop, fg_full, W, H = self._cache[index] if self._cache is not None else self._foreground(index)
-        comp = _composite()
         item = _targets(s, W, H, self.crop_size, flip=False)
         box = item["box"].double().numpy()
         if self.augment and self.augment_p > 0:  # the same draw for both views
             aug_seed = int(rng.integers(2**63))
-            fg_crop = comp.appearance_augment(
+            fg_crop = composite.appearance_augment(
                 fg_crop, np.random.default_rng(aug_seed), p=self.augment_p, max_degrees=self.augment_degrees
             )
-            fg_full = comp.appearance_augment(
+            fg_full = composite.appearance_augment(
                 fg_full, np.random.default_rng(aug_seed), p=self.augment_p, max_degrees=self.augment_degrees
             )
         bg = np.ascontiguousarray(self._background(rng, W, H))  # (bh, bw, 3)
         k = bg.shape[1] / W  # background pixels per image pixel
         bg_crop = warp_crop(bg, box * k, self.crop_size)  # zeros outside the image, as the crop
         bg_full = cv2.resize(bg, (self.image_size, self.image_size), interpolation=cv2.INTER_AREA)
-        item["crop"] = _chw(comp.alpha_blend(fg_crop, bg_crop))  # (3, S, S)
-        item["image"] = _chw(comp.alpha_blend(fg_full, bg_full))  # (3, F, F)
+        item["crop"] = _chw(composite.alpha_blend(fg_crop, bg_crop))  # (3, S, S)
+        item["image"] = _chw(composite.alpha_blend(fg_full, bg_full))  # (3, F, F)
         item["index"] = torch.tensor(index)
         return item
 
@@ -248,7 +233,7 @@ class RealDataset(torch.utils.data.Dataset):
 
 def load_split(root: str, split: str | None, *, synthetic: bool):
     """Load a dataset folder's samples of a split (None: all) -> (Dataset, samples)."""
-    ds = _coco().load_dataset(root, require_3d=synthetic)
+    ds = coco.load_dataset(root, require_3d=synthetic)
     if synthetic and not ds.has_3d:
         raise Bike8dError(
             f"{os.path.join(root, 'annotations.json')}: has no 3D fields (pose8d, keypoints_3d, "
