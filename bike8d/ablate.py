@@ -12,6 +12,7 @@ import json
 import logging
 import os
 
+from bike8d.atomic import write_json_atomic, write_text_atomic
 from bike8d.losses import ABLATIONS
 
 log = logging.getLogger(__name__)
@@ -44,13 +45,8 @@ def ablate(config: str, data: str, out: str, rows: tuple[str, ...] = tuple(ABLAT
           f"Config `{config}`, data `{data}`, validation split. Rows marked *paper* are the paper's numbers "
           "on its own data.", "", table_ablation(list(results.items())), ""]
     path = os.path.join(out, "ablation.md")
-    tmp = path + ".tmp"
-    with open(tmp, "w") as f:
-        f.write("\n".join(md))
-    os.replace(tmp, path)
-    with open(os.path.join(out, "ablation.json.tmp"), "w") as f:
-        json.dump(results, f, indent=1)
-    os.replace(os.path.join(out, "ablation.json.tmp"), os.path.join(out, "ablation.json"))
+    write_text_atomic(path, "\n".join(md))
+    write_json_atomic(os.path.join(out, "ablation.json"), results, indent=1)
     return path
 
 

@@ -5,11 +5,11 @@ from __future__ import annotations
 import json
 import logging
 import os
-import tempfile
 from pathlib import Path
 
 import torch
 
+from bike8d.atomic import write_json_atomic
 from bike8d.data.loader import RealDataset, SyntheticDataset, load_split
 from bike8d.errors import Bike8dError
 from bike8d.losses import LossConfig, compute_losses
@@ -18,19 +18,6 @@ from bike8d.predictor import to_predictions
 
 log = logging.getLogger(__name__)
 EVAL_SEED = 1_000_003  # validation backgrounds: seed = EVAL_SEED + sample index (same every time)
-
-
-def write_json_atomic(path: str | os.PathLike, obj) -> None:
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w") as f:
-            json.dump(obj, f)
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.remove(tmp)
 
 
 def eval_dataset(

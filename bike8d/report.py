@@ -7,7 +7,6 @@ measures. The paper's numbers stand beside ours, labelled: they were measured on
 
 from __future__ import annotations
 
-import json
 import logging
 import math
 import os
@@ -15,6 +14,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from bike8d.atomic import write_json_atomic, write_text_atomic
 from bike8d.errors import Bike8dError
 from bike8d.geometry.box3d import box_corners, make_box
 from bike8d.geometry.camera import project
@@ -420,17 +420,10 @@ def write_report(out_dir: str, gt_path: str, methods: list[Method], *, log_dir: 
         img = f"![{key}]({os.path.basename(path)})"
         md += [f"### {key.replace('_', ' ')}", "", captions[key], "", img, ""]
     summary = {name: m for name, m, _ in rows}
-    _write_atomic(os.path.join(out_dir, "report_metrics.json"), json.dumps(summary, indent=1, default=float))
+    write_json_atomic(os.path.join(out_dir, "report_metrics.json"), summary, indent=1, default=float)
     path = os.path.join(out_dir, "report.md")
-    _write_atomic(path, "\n".join(md) + "\n")
+    write_text_atomic(path, "\n".join(md) + "\n")
     return path
-
-
-def _write_atomic(path: str, text: str) -> None:
-    tmp = f"{path}.tmp{os.getpid()}"
-    with open(tmp, "w") as f:
-        f.write(text)
-    os.replace(tmp, path)
 
 
 def work_folder_inputs(work: str) -> tuple[str, list[Method], str]:

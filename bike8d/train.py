@@ -28,9 +28,10 @@ import yaml
 from torch.utils.tensorboard import SummaryWriter
 from tqdm import tqdm
 
+from bike8d.atomic import write_json_atomic
 from bike8d.data.loader import RealDataset, SyntheticDataset, kappa_mu, load_split
 from bike8d.errors import Bike8dError
-from bike8d.evaluate import eval_dataset, ground_truth, predict, write_json_atomic
+from bike8d.evaluate import eval_dataset, ground_truth, predict
 from bike8d.losses import LossConfig, compute_losses, total_loss
 from bike8d.model.checkpoint import BEST, LAST, load_optimizer, load_weights, read_checkpoint, save_checkpoint
 from bike8d.model.config import set_path, to_dict, update

@@ -12,7 +12,6 @@ The GLB is in glTF's y-up frame: world (X, Y, Z) is written as (X, -Y, -Z).
 from __future__ import annotations
 
 import os
-import tempfile
 
 import numpy as np
 import torch
@@ -22,6 +21,7 @@ from PIL import Image, ImageDraw
 from bike8d.assets.bicycle import Bicycle
 from bike8d.assets.catalogue import get_bicycle
 from bike8d.assets.materials import Material
+from bike8d.atomic import write_bytes_atomic
 from bike8d.errors import Bike8dError
 from bike8d.kinematics.articulation import body_transform, repose
 from bike8d.kinematics.keypoints import LEFT_HANDLE, PEDAL_LEFT, PEDAL_RIGHT, RIGHT_HANDLE, SKELETON
@@ -199,21 +199,6 @@ def _glb_scene(bike, pose, rider=None) -> trimesh.Scene:
     return scene
 
 
-def _write_atomic(path: str, data: bytes) -> None:
-    folder = os.path.dirname(os.path.abspath(path))
-    os.makedirs(folder, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=folder, suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(data)
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.remove(tmp)
-        raise
-
-
 def show(bike, pose, out: str, rider=None) -> str:
     """Write the posed bicycle (and rider) to `out`: .glb (3D) or .png (side/front/top views).
 
@@ -236,5 +221,5 @@ def show(bike, pose, out: str, rider=None) -> str:
         buf = io.BytesIO()
         render_views(bike, pose, rider).save(buf, format="PNG", optimize=True)
         data = buf.getvalue()
-    _write_atomic(out, data)
+    write_bytes_atomic(out, data)
     return out

@@ -11,11 +11,11 @@ from __future__ import annotations
 
 import json
 import os
-import tempfile
 from dataclasses import dataclass
 
 import numpy as np
 
+from bike8d import atomic
 from bike8d.errors import Bike8dError
 from bike8d.geometry.camera import Camera
 from bike8d.kinematics.keypoints import NAMES, NUM_KEYPOINTS, SKELETON
@@ -69,19 +69,8 @@ class Dataset:
 
 
 def write_json_atomic(path, obj) -> None:
-    """Write JSON to a temporary file in the same folder, then rename it over `path`."""
-    path = os.fspath(path)
-    folder = os.path.dirname(os.path.abspath(path))
-    os.makedirs(folder, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=folder, prefix=".tmp-", suffix=".json")
-    try:
-        with os.fdopen(fd, "w") as f:
-            json.dump(obj, f, separators=(",", ":"))
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    """Write compact JSON to `path` atomically (bike8d.atomic)."""
+    atomic.write_json_atomic(path, obj, separators=(",", ":"))
 
 
 def _array(value, shape: tuple[int, ...], where: str) -> np.ndarray:

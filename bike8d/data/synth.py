@@ -22,12 +22,12 @@ import logging
 import math
 import os
 import shutil
-import tempfile
 import time
 from dataclasses import dataclass, field
 
 import numpy as np
 
+from bike8d.atomic import atomic_path
 from bike8d.errors import Bike8dError
 from bike8d.kinematics.keypoints import NUM_KEYPOINTS, VIS_OUTSIDE
 from bike8d.kinematics.pose import PARAMS, PERIODIC, pose_to_dict, sample_uniform, wrap_deg
@@ -350,15 +350,8 @@ def _frame_paths(out: str, content: dict, index: int) -> tuple[str, str]:
 def _save_png_atomic(path: str, rgba: np.ndarray) -> None:
     from PIL import Image
 
-    fd, tmp = tempfile.mkstemp(dir=os.path.dirname(path), prefix=".tmp-", suffix=".png")
-    os.close(fd)
-    try:
+    with atomic_path(path, suffix=".png") as tmp:
         Image.fromarray(rgba, "RGBA").save(tmp, format="PNG", compress_level=PNG_COMPRESS_LEVEL)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
 
 
 def write_frame(scene, out: str, content: dict, index: int) -> None:

@@ -14,8 +14,8 @@ import io
 import json
 import math
 import os
-import tempfile
 
+from bike8d.atomic import write_text_atomic
 from bike8d.errors import Bike8dError
 from bike8d.metrics.protocol import evaluate
 
@@ -40,21 +40,6 @@ def _finite(obj):
     if isinstance(obj, list | tuple):
         return [_finite(v) for v in obj]
     return obj
-
-
-def write_text_atomic(path: str, text: str) -> None:
-    """Write via a temporary file in the same folder, then os.replace."""
-    folder = os.path.dirname(os.path.abspath(path))
-    os.makedirs(folder, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=folder, prefix=".tmp-", suffix=os.path.basename(path))
-    try:
-        with os.fdopen(fd, "w") as f:
-            f.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
 
 
 def write_json(path: str, obj) -> None:

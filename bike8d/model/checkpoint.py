@@ -10,13 +10,13 @@ from __future__ import annotations
 
 import json
 import os
-import tempfile
 from pathlib import Path
 
 import torch
 from safetensors import SafetensorError, safe_open
 from safetensors.torch import load_file, save_file
 
+from bike8d.atomic import atomic_path
 from bike8d.errors import Bike8dError
 from bike8d.model.config import update
 from bike8d.model.network import Bike8dNet, NetworkConfig, build_network
@@ -56,15 +56,8 @@ def save_checkpoint(
         meta["optim_groups"] = json.dumps(sd["param_groups"])
     if rng:
         tensors["rng.torch"] = torch.get_rng_state()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent)
-    os.close(fd)
-    try:
+    with atomic_path(path) as tmp:
         save_file(tensors, tmp, metadata=meta)
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.remove(tmp)
 
 
 def resolve(path: str | os.PathLike) -> Path:
