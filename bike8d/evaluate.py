@@ -142,22 +142,23 @@ def trivial_predictions(samples, kappa_mu) -> list[dict]:
     ]
 
 
-def write_trivial_predictions(data: str, path: str, split: str = "val") -> str:
-    """Write the trivial predictor's predictions.json for a split (kappa_mu from the train split)."""
+def dataset_trivial_predictions(data: str, split: str = "val") -> list[dict]:
+    """The trivial predictor on a dataset split, kappa_mu from the dataset's train split."""
     from bike8d.data.loader import kappa_mu
 
     _, train_samples = load_split(data, "train", synthetic=True)
     _, samples = load_split(data, split, synthetic=True)
-    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
-    write_json_atomic(path, trivial_predictions(samples, kappa_mu(train_samples)))
+    return trivial_predictions(samples, kappa_mu(train_samples))
+
+
+def write_trivial_predictions(data: str, path: str, split: str = "val") -> str:
+    """Write the trivial predictor's predictions.json for a split."""
+    write_json_atomic(path, dataset_trivial_predictions(data, split))
     return path
 
 
 def trivial_metrics(data: str, split: str = "val") -> dict:
-    """SPEC §7 metrics of the trivial predictor on a dataset split (kappa_mu from its train split)."""
-    from bike8d.data.loader import kappa_mu
+    """SPEC §7 metrics of the trivial predictor on a dataset split."""
     from bike8d.metrics import compute_metrics
 
-    _, train_samples = load_split(data, "train", synthetic=True)
-    _, samples = load_split(data, split, synthetic=True)
-    return compute_metrics(ground_truth(data), trivial_predictions(samples, kappa_mu(train_samples)), split)
+    return compute_metrics(ground_truth(data), dataset_trivial_predictions(data, split), split)
