@@ -17,7 +17,6 @@ import logging
 import os
 import time
 from dataclasses import dataclass
-from importlib import resources
 
 from bike8d.errors import Bike8dError
 from bike8d.evaluate import write_trivial_predictions
@@ -46,17 +45,11 @@ RECIPES = {
 
 
 def config_path(name: str) -> str:
-    """A config shipped in the repository's configs/ folder (beside the package) or the package data."""
-    here = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "configs", name)
-    if os.path.exists(here):
-        return here
-    try:
-        p = resources.files("bike8d").joinpath("configs", name)
-        if p.is_file():
-            return str(p)
-    except (ModuleNotFoundError, FileNotFoundError):
-        pass
-    raise Bike8dError(f"config {name!r} not found (looked in {os.path.dirname(here)})")
+    """A config from the repository's configs/ folder (beside the package)."""
+    path = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "configs", name)
+    if not os.path.exists(path):
+        raise Bike8dError(f"config {name!r} not found (looked in {os.path.dirname(path)})")
+    return path
 
 
 def _run(argv: list[str]) -> None:
