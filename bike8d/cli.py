@@ -163,6 +163,12 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--data", required=True, help="dataset folder")
     s.add_argument("--out", required=True, help="output folder")
     s.add_argument("--split", default="val")
+    s.add_argument(
+        "--fit",
+        default=None,
+        help="re-fit to the 2D keypoints: theta_p,theta_s (grid search) and/or pose (all 8, Gauss-Newton), "
+        "or none (default: the checkpoint's model.fit_*)",
+    )
     s.set_defaults(fn=_evaluate)
 
     s = sub.add_parser("eval", help="score predictions.json against annotations.json (SPEC §7)")

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import logging
 import os
@@ -65,12 +66,19 @@ def predict(
             batch["crop"].to(memory_format=mf), batch["image"].to(memory_format=mf), batch["box_info"]
         )
         samples = [dataset.samples[int(i)] for i in batch["index"]]
+        fitted = model.fit(out, batch["K"], batch["C"], batch["box"]) if "K" in batch else out
         preds += to_predictions(
-            out, [s.bbox for s in samples], [s.image_id for s in samples], model.cfg.crop_size
+            fitted, [s.bbox for s in samples], [s.image_id for s in samples], model.cfg.crop_size
         )
         if loss_cfg is not None:
             terms = compute_losses(
-                out, batch, loss_cfg, model.kappa_mu, model.cfg.delta_scale_m, real=not synthetic
+                out,
+                batch,
+                loss_cfg,
+                model.kappa_mu,
+                model.cfg.delta_scale_m,
+                real=not synthetic,
+                symmetric=model.cfg.symmetric_keypoints,
             )
             for k, v in terms.items():
                 sums[k] = sums.get(k, 0.0) + float(v) * len(samples)
@@ -87,10 +95,18 @@ def ground_truth(root: str) -> dict:
         raise Bike8dError(f"{path}: cannot be read ({e})") from None
 
 
-def evaluate_checkpoint(checkpoint, data, out, split: str = "val", device: str = "cpu") -> dict:
+def evaluate_checkpoint(
+    checkpoint, data, out, split: str = "val", device: str = "cpu", fit: list[str] | None = None
+) -> dict:
     """Predict `split` of dataset `data` with `checkpoint` (file or run folder); write OUT/predictions.json
-    and OUT/metrics.json (SPEC §6, §7). Returns the metrics."""
+    and OUT/metrics.json (SPEC §6, §7). `fit`: the angles to re-fit to the 2D keypoints (overrides the
+    checkpoint's model.fit_articulation, and "pose" its model.fit_pose; [] for the network's own).
+    Returns the metrics."""
     model, meta = load_model(checkpoint, device)
+    if fit is not None:
+        model.cfg = dataclasses.replace(
+            model.cfg, fit_articulation=[a for a in fit if a != "pose"], fit_pose="pose" in fit
+        )
     train_cfg = meta["config"].get("train", {})
     ds, samples = load_split(data, split, synthetic=False)
     synthetic = ds.has_3d
@@ -112,8 +128,15 @@ def evaluate_checkpoint(checkpoint, data, out, split: str = "val", device: str =
     return metrics
 
 
+def parse_fit(text: str | None) -> list[str] | None:
+    """--fit: e.g. "theta_p,theta_s,pose", "none" or None (the checkpoint's setting)."""
+    if text is None:
+        return None
+    return [] if text.strip().lower() == "none" else [a.strip() for a in text.split(",") if a.strip()]
+
+
 def evaluate_from_cli(args) -> None:
-    m = evaluate_checkpoint(args.checkpoint, args.data, args.out, split=args.split)
+    m = evaluate_checkpoint(args.checkpoint, args.data, args.out, split=args.split, fit=parse_fit(args.fit))
     mae = m.get("mae", {})
     print(f"n={m.get('n')} " + " ".join(f"{k}={v:.3g}" for k, v in mae.items() if isinstance(v, float)))
     print(f"wrote {Path(args.out) / 'predictions.json'} and {Path(args.out) / 'metrics.json'}")

@@ -20,6 +20,7 @@ import torch
 from bike8d.errors import Bike8dError
 from bike8d.geometry.camera import project
 from bike8d.geometry.crop import crop_points, normalise_crop
+from bike8d.kinematics.keypoints import FLIP_PAIRS
 from bike8d.kinematics.pose import (
     DOMAIN_CENTRE,
     DOMAIN_HALF,
@@ -112,14 +113,27 @@ def loss_3D(out, batch, kappa_mu: torch.Tensor, delta_scale_m: float) -> torch.T
     return ((out["delta_norm"] - target) ** 2).mean()
 
 
-def _masked_l2(a: torch.Tensor, b: torch.Tensor, vis: torch.Tensor) -> torch.Tensor:
-    """Mean squared error over coordinates of keypoints with vis > 0; 0 when none. a, b (B, 11, 2)."""
-    m = (vis > 0).to(a.dtype)[..., None]  # (B, 11, 1)
-    return (((a - b) ** 2) * m).sum() / (2 * m.sum()).clamp_min(1)
+def _masked_l2(a: torch.Tensor, b: torch.Tensor, vis: torch.Tensor, symmetric: bool = False) -> torch.Tensor:
+    """Mean squared error over coordinates of keypoints with vis > 0; 0 when none. a, b (B, 11, 2).
+
+    symmetric: each left/right pair (handles, pedals) is scored under the better of its two
+    assignments, per sample — the head then finds "the two pedals" without having to tell which is
+    which; the pose (which side faces the camera) settles that (see Bike8dNet.fit).
+    """
+    m = (vis > 0).to(a.dtype)  # (B, 11)
+    e = ((a - b) ** 2).sum(-1) * m  # (B, 11)
+    if symmetric:
+        cols = list(e.unbind(1))
+        for i, j in FLIP_PAIRS:
+            same = cols[i] + cols[j]
+            swap = ((a[:, i] - b[:, j]) ** 2).sum(-1) * m[:, j] + ((a[:, j] - b[:, i]) ** 2).sum(-1) * m[:, i]
+            cols[i], cols[j] = torch.minimum(same, swap), torch.zeros_like(same)
+        e = torch.stack(cols, 1)
+    return e.sum() / (2 * m.sum()).clamp_min(1)
 
 
-def loss_2DK(out, batch) -> torch.Tensor:
-    return _masked_l2(out["kp2d"], batch["kp2d"].to(out["kp2d"].dtype), batch["vis"])
+def loss_2DK(out, batch, symmetric: bool = False) -> torch.Tensor:
+    return _masked_l2(out["kp2d"], batch["kp2d"].to(out["kp2d"].dtype), batch["vis"], symmetric)
 
 
 def projected_crop_keypoints(keypoints_3d, batch) -> torch.Tensor:
@@ -128,8 +142,9 @@ def projected_crop_keypoints(keypoints_3d, batch) -> torch.Tensor:
     return normalise_crop(crop_points(uv, batch["box"].to(keypoints_3d.dtype), CROP_REF), CROP_REF)
 
 
-def loss_2Dcon(out, batch) -> torch.Tensor:
-    return _masked_l2(out["kp2d"], projected_crop_keypoints(out["keypoints_3d"], batch), batch["vis"])
+def loss_2Dcon(out, batch, symmetric: bool = False) -> torch.Tensor:
+    projected = projected_crop_keypoints(out["keypoints_3d"], batch)
+    return _masked_l2(out["kp2d"], projected, batch["vis"], symmetric)
 
 
 def loss_aux(out, batch) -> torch.Tensor:
@@ -143,8 +158,10 @@ def compute_losses(
     kappa_mu: torch.Tensor | None = None,
     delta_scale_m: float = 0.1,
     real: bool = False,
+    symmetric: bool = False,
 ) -> dict[str, torch.Tensor]:
-    """The active (unweighted) terms as {name: scalar}; a real batch gets only 2DK and aux."""
+    """The active (unweighted) terms as {name: scalar}; a real batch gets only 2DK and aux.
+    symmetric: the 2D terms score left/right pairs either way round (model.symmetric_keypoints)."""
     terms: dict[str, torch.Tensor] = {}
     for name in cfg.active(REAL_TERMS if real else TERMS):
         if name == "R":
@@ -156,9 +173,9 @@ def compute_losses(
         elif name == "3D":
             terms[name] = loss_3D(out, batch, kappa_mu, delta_scale_m)
         elif name == "2DK":
-            terms[name] = loss_2DK(out, batch)
+            terms[name] = loss_2DK(out, batch, symmetric)
         elif name == "2Dcon":
-            terms[name] = loss_2Dcon(out, batch)
+            terms[name] = loss_2Dcon(out, batch, symmetric)
         elif name == "aux":
             terms[name] = loss_aux(out, batch)
     return terms

@@ -118,6 +118,13 @@ class Predictor:
             for k, v in prepare_inputs(image, boxes, cfg.crop_size, cfg.image_size).items()
         }
         out = self.model(x["crop"], x["image"], x["box_info"])
+        n = len(boxes)
+        out = self.model.fit(
+            out,
+            torch.as_tensor(K_train, dtype=torch.float32).expand(n, 3, 3),
+            torch.as_tensor(DEFAULT_C, dtype=torch.float32).expand(n, 3),
+            torch.as_tensor(boxes, dtype=torch.float32),
+        )
         preds = to_predictions(out, boxes, [image_id] * len(boxes), cfg.crop_size)
         if not np.allclose(K, K_train):
             kc = out["canonical"].double().cpu().numpy()

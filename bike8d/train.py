@@ -174,7 +174,9 @@ def synthetic_step(model, optimizer, batch: dict, cfg: Config) -> dict[str, torc
     net = _unwrap(model)
     model.train()
     out = model(batch["crop"], batch["image"], batch["box_info"])
-    terms = compute_losses(out, batch, cfg.loss, net.kappa_mu, net.cfg.delta_scale_m)
+    terms = compute_losses(
+        out, batch, cfg.loss, net.kappa_mu, net.cfg.delta_scale_m, symmetric=net.cfg.symmetric_keypoints
+    )
     loss = total_loss(terms, cfg.loss)
     optimizer.zero_grad(set_to_none=True)
     loss.backward()
@@ -189,7 +191,7 @@ def real_step(model, optimizer, batch: dict, cfg: Config) -> dict[str, torch.Ten
     net = _unwrap(model)
     set_real_mode(net)
     out = model(batch["crop"], batch["image"], batch["box_info"], real=True)
-    terms = compute_losses(out, batch, cfg.loss, real=True)
+    terms = compute_losses(out, batch, cfg.loss, real=True, symmetric=net.cfg.symmetric_keypoints)
     if not terms:
         return {}
     loss = total_loss(terms, cfg.loss)

@@ -7,6 +7,7 @@ import torch
 
 from bike8d.errors import Bike8dError
 from bike8d.kinematics.articulation import heading, repose
+from bike8d.kinematics.keypoints import LEFT_HANDLE, PEDAL_LEFT, PEDAL_RIGHT
 from bike8d.kinematics.pose import DOMAIN_CENTRE, DOMAIN_HALF, T_Z, THETA_P, THETA_S, THETA_X, THETA_Y
 from bike8d.losses import ABLATIONS, TERMS, LossConfig, compute_losses, total_loss
 from tests.model.toydata import make_synthetic_set, truth_batch
@@ -170,3 +171,30 @@ def test_gradients_reach_every_prediction(batch):
     total_loss(compute_losses(out, batch, LossConfig(), kmu, DELTA_SCALE), LossConfig()).backward()
     for k, v in leaves.items():
         assert v.grad is not None and v.grad.abs().sum() > 0, k
+
+
+def test_symmetric_2d_terms_score_either_assignment_of_each_pair(batch):
+    out, kmu = truth(batch)
+    perm = list(range(11))
+    perm[PEDAL_RIGHT], perm[PEDAL_LEFT] = PEDAL_LEFT, PEDAL_RIGHT  # the head names the pedals the other way
+    out["kp2d"] = out["kp2d"][:, perm]
+    plain = compute_losses(out, batch, LossConfig(), kmu, DELTA_SCALE)
+    sym = compute_losses(out, batch, LossConfig(), kmu, DELTA_SCALE, symmetric=True)
+    assert float(plain["2DK"]) > 1e-4 and float(plain["2Dcon"]) > 1e-4
+    assert float(sym["2DK"]) < 1e-10 and float(sym["2Dcon"]) < 1e-8
+    # a real error is still an error, and the better assignment is taken per sample and per pair
+    out["kp2d"][0, LEFT_HANDLE] += 0.1
+    sym2 = compute_losses(out, batch, LossConfig(), kmu, DELTA_SCALE, symmetric=True)
+    nvis = float((batch["vis"] > 0).sum())
+    expected = 2 * 0.1**2 / (2 * nvis) if batch["vis"][0, LEFT_HANDLE] > 0 else 0.0
+    assert float(sym2["2DK"]) == pytest.approx(expected, rel=1e-3, abs=1e-12)
+
+
+def test_symmetric_pair_uses_the_matched_keypoints_visibility(batch):
+    out, kmu = truth(batch)
+    b = dict(batch)
+    b["vis"] = batch["vis"].clone()
+    b["vis"][:, PEDAL_LEFT] = 0
+    out["kp2d"][:, PEDAL_LEFT] += 0.5  # wrong only where nothing is labelled: free under either assignment
+    terms = compute_losses(out, b, LossConfig(), kmu, DELTA_SCALE, symmetric=True)
+    assert float(terms["2DK"]) < 1e-10

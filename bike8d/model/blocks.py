@@ -120,3 +120,37 @@ class KeypointDecoder(nn.Module):
         t = self.norm1(t + self.attn(t, t, t, need_weights=False)[0])
         t = self.norm2(t + self.ffn(t))
         return torch.tanh(self.out(t))  # (B, 11, 2)
+
+
+class HeatmapKeypointDecoder(nn.Module):
+    """Dec_2DK, spatial variant: encoder latent -> conv stages (x2 upsampling each) -> 11 heatmaps ->
+    spatial softmax -> expected position (integral regression, "soft-argmax").
+
+    The token decoder reads the keypoints from f_K, a 256-vector after global pooling, which keeps
+    where the bicycle is but blurs where its small parts are (on the CPU default the pedals stayed a
+    crank length off). Heatmaps keep the latent's layout, so a pedal is found where it is seen.
+    Returns (B, 11, 2) in normalised crop coordinates (cell centres: within (-1, 1), like tanh).
+    """
+
+    def __init__(self, cin: int, channels: int, upsample: int = 1):
+        super().__init__()
+        layers: list[nn.Module] = [ResBlock(cin, channels)]
+        for _ in range(upsample):
+            layers += [
+                nn.Upsample(scale_factor=2, mode="bilinear", align_corners=False),
+                ResBlock(channels, channels),
+            ]
+        self.net = nn.Sequential(*layers)
+        self.out = nn.Conv2d(channels, NUM_KEYPOINTS, 1)
+
+    @staticmethod
+    def soft_argmax(logits: torch.Tensor) -> torch.Tensor:
+        """(B, K, H, W) logits -> (B, K, 2) expected (x, y) in normalised coordinates of the map."""
+        B, K, H, W = logits.shape
+        p = torch.softmax(logits.flatten(2).float(), -1).view(B, K, H, W)
+        xs = (2 * torch.arange(W, dtype=p.dtype, device=p.device) + 1) / W - 1  # cell centres
+        ys = (2 * torch.arange(H, dtype=p.dtype, device=p.device) + 1) / H - 1
+        return torch.stack([(p.sum(2) * xs).sum(-1), (p.sum(3) * ys).sum(-1)], -1)
+
+    def forward(self, z: torch.Tensor) -> torch.Tensor:
+        return self.soft_argmax(self.out(self.net(z)))  # (B, 11, 2)

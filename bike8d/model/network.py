@@ -35,6 +35,7 @@ import torch
 from torch import nn
 
 from bike8d.errors import Bike8dError
+from bike8d.kinematics.fit import ARTICULATIONS, assign_pairs, fit_articulation, project_to_crop, refine_pose
 from bike8d.kinematics.keypoints import NUM_KEYPOINTS
 from bike8d.kinematics.model import BicycleModel
 from bike8d.kinematics.pose import (
@@ -49,10 +50,11 @@ from bike8d.kinematics.pose import (
     THETA_Y,
     THETA_Z,
 )
-from bike8d.model.blocks import Adaptor, KeypointDecoder, MidStage, mlp
+from bike8d.model.blocks import Adaptor, HeatmapKeypointDecoder, KeypointDecoder, MidStage, mlp
 from bike8d.model.encoders import ENCODERS, Encoder
 
 BOX_INFO_DIM = 4
+KEYPOINT_HEADS = ("tokens", "heatmap")
 
 
 @dataclass
@@ -74,10 +76,26 @@ class NetworkConfig:
     feature_dim: int = 256  # f_K, f_T (paper 256)
     head_hidden: int = 256  # hidden width of the MLP heads
     dropout: float = 0.1  # dropout in L_K / L_T
+    keypoint_head: str = "tokens"  # Dec_2DK: "tokens" (the paper: f_K -> 11 tokens, self-attention)
+    # or "heatmap" (soft-argmax heatmaps on the encoder latent; see blocks.HeatmapKeypointDecoder)
+    heatmap_channels: int = 64  # heatmap head width
+    heatmap_upsample: int = 1  # x2 upsampling stages of the heatmap head (latent 12 x 12 -> 24 x 24)
+    symmetric_keypoints: bool = False  # Dec_2DK's left/right pairs carry no identity: the 2D losses
+    # score either assignment, the pose assigns them (fit); see losses._masked_l2
+    heads_see_keypoints: bool = False  # Dec_R and Dec_ps also read Dec_2DK's keypoints (detached)
+    keypoint_gain: float = 4.0  # those 22 numbers x this: as loud as the 256 features of f_K
     token_dim: int = 64  # Dec_2DK keypoint token width
     attn_heads: int = 4  # Dec_2DK self-attention heads
     delta_scale_m: float = 0.1  # Dec_3D outputs residuals in units of this many metres
     pedal_double_angle: bool = True  # Dec_ps also predicts 2 theta_p (see module docstring)
+    fit_articulation: list[str] = field(default_factory=list)  # at inference, re-fit these angles
+    # ("theta_p", "theta_s") to Dec_2DK's keypoints (kinematics.fit); [] = the network's own values
+    fit_sigma: float = 0.03  # expected keypoint error of the fit, normalised crop units
+    fit_prior_deg: float | None = None  # prior around the network's angle; None = keypoints alone
+    fit_pose: bool = False  # then all 8 parameters: MAP of keypoints and pose (kinematics.refine_pose)
+    fit_pose_prior: list[float] = field(  # its prior sigmas around the network's pose (deg / m, SPEC order)
+        default_factory=lambda: [30.0, 15.0, 2.5, 15.0, 1.5, 0.05, 0.04, 0.5]
+    )
     box_info_gain: float = 16.0  # box numbers x this before the concat: as loud as the 1024 BN'd latents
 
 
@@ -173,18 +191,23 @@ class Bike8dNet(nn.Module):
         if image.dtype == torch.uint8:
             image = image.float() / 255
         box_info = box_info.float() * self.cfg.box_info_gain  # (B, 4)
-        zk = self.adaptor_k(self.encoder_k(crop))  # (B, latent_dim)
+        lat_k = self.encoder_k(crop)  # (B, C, h, h)
+        zk = self.adaptor_k(lat_k)  # (B, latent_dim)
         f_k = self.l_k(zk, box_info)  # (B, feature_dim)
         zt = self.adaptor_t(
             (self.encoder_k if self.shared_encoder else self.encoder_t)(image)
         )  # (B, latent_dim)
-        out = {"kp2d": self.dec_2dk(f_k), "aux": self.dec_aux(zt)}
+        kp2d = self.dec_2dk(lat_k if self.cfg.keypoint_head == "heatmap" else f_k)  # (B, 11, 2)
+        out = {"kp2d": kp2d, "aux": self.dec_aux(zt)}
         if real:
             return out
         f_t = self.l_t(zt, box_info)  # (B, feature_dim)
         t_norm = torch.tanh(self.dec_t(f_t + f_k))  # (B, 3)
-        r = self.dec_r(f_k)  # (B, 4): theta_x, cos/sin theta_y, theta_z
-        ps = self.dec_ps(f_k)  # (B, 3 or 5): cos/sin theta_p, [cos/sin 2 theta_p,] theta_s
+        f_h = f_k
+        if self.cfg.heads_see_keypoints:  # where the pedals and bars are seen, as numbers
+            f_h = torch.cat([f_k, kp2d.detach().flatten(1).to(f_k.dtype) * self.cfg.keypoint_gain], 1)
+        r = self.dec_r(f_h)  # (B, 4): theta_x, cos/sin theta_y, theta_z
+        ps = self.dec_ps(f_h)  # (B, 3 or 5): cos/sin theta_p, [cos/sin 2 theta_p,] theta_s
         vy, vp = _unit(r[:, 1:3]), _unit(ps[:, 0:2])
         theta_p = _vec_to_deg(ps[:, 0:2])  # (B,) degrees
         if self.cfg.pedal_double_angle:
@@ -213,9 +236,55 @@ class Bike8dNet(nn.Module):
         return out
 
 
+    def fit(self, out: dict, K: torch.Tensor, C: torch.Tensor, box: torch.Tensor) -> dict:
+        """Test-time articulation fit (model.fit_articulation): the angles that best explain Dec_2DK's
+        keypoints given the rest of the pose; returns a new output dict (pose, keypoints_3d, heading)
+        or `out` itself when nothing is fitted. K (B, 3, 3), C (B, 3): the camera; box (B, 4) COCO."""
+        cfg = self.cfg
+        if not cfg.fit_articulation and not cfg.fit_pose and not cfg.symmetric_keypoints:
+            return out
+        bad = sorted(set(cfg.fit_articulation) - set(ARTICULATIONS))
+        if bad:
+            raise Bike8dError(f"model.fit_articulation: unknown angle(s) {bad}; known: {list(ARTICULATIONS)}")
+        if len(cfg.fit_pose_prior) != NUM_PARAMS or min(cfg.fit_pose_prior) <= 0:
+            raise Bike8dError(
+                f"model.fit_pose_prior: expected {NUM_PARAMS} positive numbers, got {cfg.fit_pose_prior}"
+            )
+        args = (out["canonical"], out["pose"], out["kp2d"], K, C, box)
+        pose = out["pose"]
+        if cfg.fit_articulation:
+            pose = fit_articulation(
+                *args,
+                params=tuple(cfg.fit_articulation),
+                sigma=cfg.fit_sigma,
+                prior_deg=cfg.fit_prior_deg,
+                symmetric=cfg.symmetric_keypoints,
+            )
+        if cfg.fit_pose:
+            pose = refine_pose(
+                *args[:1],
+                pose,
+                *args[2:],
+                cfg.fit_pose_prior,
+                sigma=cfg.fit_sigma,
+                symmetric=cfg.symmetric_keypoints,
+            )
+        pose = pose.to(out["pose"].dtype)
+        bike = self.bicycle(pose, out["canonical"] - self.kappa_mu)
+        kp2d = out["kp2d"]
+        if cfg.symmetric_keypoints:  # the pose says which pedal and which handle is which
+            ref = project_to_crop(bike.canonical, pose, K, C, box).to(kp2d.dtype)
+            kp2d = assign_pairs(kp2d, ref)
+        return {**out, "pose": pose, "kp2d": kp2d, "keypoints_3d": bike.keypoints_3d, "heading": bike.heading}
+
+
 def build_network(cfg: NetworkConfig, kappa_mu: torch.Tensor | None = None) -> Bike8dNet:
     """Build the network from its config; kappa_mu (11, 3) body-frame mean canonical keypoints (zeros if None,
     to be filled by loading a checkpoint)."""
+    if cfg.keypoint_head not in KEYPOINT_HEADS:
+        raise Bike8dError(
+            f"model.keypoint_head: unknown head {cfg.keypoint_head!r}; known: {', '.join(KEYPOINT_HEADS)}"
+        )
     if cfg.encoder not in ENCODERS:
         raise Bike8dError(f"model.encoder: unknown encoder {cfg.encoder!r}; known: {', '.join(ENCODERS)}")
     encoder_k = ENCODERS[cfg.encoder](cfg)
@@ -237,6 +306,7 @@ def build_network(cfg: NetworkConfig, kappa_mu: torch.Tensor | None = None) -> B
     l_k = MidStage(d_in, cfg.mid_hidden, cfg.feature_dim, cfg.dropout)
     l_t = MidStage(d_in, cfg.mid_hidden, cfg.feature_dim, cfg.dropout)
     f, h = cfg.feature_dim, cfg.head_hidden
+    f_h = f + (2 * NUM_KEYPOINTS if cfg.heads_see_keypoints else 0)  # input of Dec_R, Dec_ps
     dec_3d = mlp(f, h, NUM_KEYPOINTS * 3)
     nn.init.zeros_(dec_3d[-1].weight)  # start at kappa_mu
     nn.init.zeros_(dec_3d[-1].bias)
@@ -249,9 +319,13 @@ def build_network(cfg: NetworkConfig, kappa_mu: torch.Tensor | None = None) -> B
         adaptor_t,
         l_k,
         l_t,
-        dec_2dk=KeypointDecoder(f, cfg.token_dim, cfg.attn_heads),
-        dec_r=mlp(f, h, 4),
-        dec_ps=mlp(f, h, 5 if cfg.pedal_double_angle else 3),
+        dec_2dk=(
+            HeatmapKeypointDecoder(encoder_k.out_channels, cfg.heatmap_channels, cfg.heatmap_upsample)
+            if cfg.keypoint_head == "heatmap"
+            else KeypointDecoder(f, cfg.token_dim, cfg.attn_heads)
+        ),
+        dec_r=mlp(f_h, h, 4),
+        dec_ps=mlp(f_h, h, 5 if cfg.pedal_double_angle else 3),
         dec_3d=dec_3d,
         dec_t=mlp(f, h, 3),
         dec_aux=mlp(cfg.latent_dim, h, 2),

@@ -157,3 +157,69 @@ def test_single_angle_head_option():
     cfg = tiny(pedal_double_angle=False)
     out = build_network(cfg, KMU)(*inputs(2, cfg))
     assert "theta_p2_vec" not in out and out["pose"].shape == (2, 8)
+
+
+@pytest.mark.parametrize("variant", [{}, {"keypoint_head": "heatmap"}, {"heads_see_keypoints": True}])
+def test_keypoint_head_variants_train_every_parameter(variant):
+    torch.manual_seed(0)
+    cfg = tiny(**variant)
+    net = build_network(cfg, KMU)
+    out = net(*inputs(3, cfg))
+    assert out["kp2d"].shape == (3, 11, 2) and out["kp2d"].abs().max() < 1
+    sum(v.float().pow(2).mean() for k, v in out.items() if v.requires_grad).backward()
+    missing = [n for n, p in net.named_parameters() if p.grad is None or not p.grad.abs().sum() > 0]
+    assert not [n for n in missing if not n.startswith("dec_3d.0")], missing
+
+
+def test_soft_argmax_reads_the_peak_position():
+    from bike8d.model.blocks import HeatmapKeypointDecoder
+
+    logits = torch.full((1, 2, 8, 8), -1e4)
+    logits[0, 0, 2, 5] = 0.0  # row 2, column 5 -> cell centre x = (2*5+1)/8-1, y = (2*2+1)/8-1
+    logits[0, 1, :, :] = 0.0  # flat -> the centre
+    xy = HeatmapKeypointDecoder.soft_argmax(logits)
+    assert torch.allclose(xy[0, 0], torch.tensor([11 / 8 - 1, 5 / 8 - 1]))
+    assert torch.allclose(xy[0, 1], torch.zeros(2), atol=1e-6)
+
+
+def test_fit_is_a_no_op_by_default_and_checks_its_config():
+    torch.manual_seed(0)
+    cfg = tiny()
+    net = build_network(cfg, KMU).eval()
+    out = net(*inputs(2, cfg))
+    K = torch.eye(3).expand(2, 3, 3)
+    assert net.fit(out, K, torch.zeros(2, 3), torch.ones(2, 4)) is out
+    bad = build_network(tiny(fit_articulation=["theta_x"]), KMU).eval()
+    with pytest.raises(Bike8dError, match="fit_articulation"):
+        bad.fit(bad(*inputs(2, cfg)), K, torch.zeros(2, 3), torch.ones(2, 4))
+
+
+def test_fit_with_symmetric_keypoints_names_the_pairs_by_the_pose():
+    from bike8d.geometry.camera import Camera
+    from bike8d.kinematics.fit import project_to_crop
+
+    torch.manual_seed(0)
+    cfg = tiny(symmetric_keypoints=True, fit_articulation=["theta_p", "theta_s"])
+    net = build_network(cfg, KMU).eval()
+    with torch.no_grad():
+        out = net(*inputs(4, cfg))
+    cam = Camera.default()
+    K = torch.tensor(cam.K, dtype=torch.float32).expand(4, 3, 3)
+    C = torch.tensor(np.asarray(cam.C), dtype=torch.float32).expand(4, 3)
+    box = torch.tensor([[150.0, 200.0, 200.0, 150.0]]).expand(4, 4)
+    # observed keypoints: the projection of a known articulation, pedals and handles named the other way
+    truth = out["pose"].clone()
+    truth[:, 0] = torch.tensor([40.0, -100.0, 170.0, 10.0])
+    truth[:, 1] = torch.tensor([20.0, -30.0, 5.0, 60.0])
+    obs = project_to_crop(out["canonical"], truth, K, C, box).float()
+    out = {**out, "kp2d": obs[:, [1, 0, 2, 3, 4, 6, 5, 7, 8, 9, 10]]}
+    fitted = net.fit(out, K, C, box)
+    assert (fitted["pose"][:, 1] - truth[:, 1]).abs().max() <= 1.0 + 1e-4
+    err = ((fitted["pose"][:, 0] - truth[:, 0] + 180) % 360 - 180).abs()
+    assert torch.minimum(err, 180 - err).max() <= 1.0 + 1e-4  # the half turn needs more than geometry
+    # the output keypoints are named like the fitted pose's projection
+    ref = project_to_crop(fitted["canonical"], fitted["pose"], K, C, box).float()
+    same = ((fitted["kp2d"] - ref) ** 2).sum(-1)[:, [0, 1, 5, 6]].sum(-1)
+    swapped = ((fitted["kp2d"][:, [1, 0, 6, 5]] - ref[:, [0, 1, 5, 6]]) ** 2).sum(-1).sum(-1)
+    assert (same <= swapped).all()
+    assert torch.equal(fitted["pose"][:, 2:], out["pose"][:, 2:])
