@@ -4,11 +4,14 @@
         [--checkpoint RUN] [--frames 30]
 
 Network only (crop, resize and decoding excluded); the Predictor adds ~2 ms of numpy per frame.
+The test-time fit (model.fit_articulation / fit_pose, kinematics.fit) is timed on its own: it runs
+after the network, in torch, and is not part of the ONNX graph.
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import os
 import tempfile
 import time
@@ -16,6 +19,7 @@ import time
 import numpy as np
 import torch
 
+from bike8d.geometry.camera import Camera
 from bike8d.model.checkpoint import load_model
 from bike8d.model.network import build_network
 from bike8d.train import load_config
@@ -77,6 +81,22 @@ def main() -> None:
     print(
         f"torch eager ({threads} threads): {ms:.1f} ms/frame, channels_last {ms_cl:.1f} ms/frame "
         f"(crop {mc.crop_size}, image {mc.image_size}, encoder {mc.encoder})"
+    )
+    fit_cfg = dict(fit_articulation=list(mc.fit_articulation) or ["theta_p", "theta_s"], fit_pose=True)
+    net.cfg = dataclasses.replace(mc, **fit_cfg)
+    cam = Camera.default()
+    K = torch.tensor(cam.K, dtype=torch.float32)[None]
+    C = torch.tensor(np.asarray(cam.C), dtype=torch.float32)[None]
+    bbox = torch.tensor([[200.0, 200.0, 150.0, 120.0]])
+    with torch.inference_mode():
+        out = net(crop, image, box)
+        ms_fit = timed(lambda: net.fit(out, K, C, bbox), args.frames)
+        net.cfg = dataclasses.replace(mc, fit_articulation=fit_cfg["fit_articulation"], fit_pose=False)
+        ms_art = timed(lambda: net.fit(out, K, C, bbox), args.frames)
+    net.cfg = mc
+    print(
+        f"test-time fit: {ms_art:.1f} ms/frame articulation grid, "
+        f"{ms_fit:.1f} ms/frame with the 8D refinement"
     )
     if args.no_onnx:
         return

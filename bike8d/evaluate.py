@@ -78,7 +78,7 @@ def predict(
                 model.kappa_mu,
                 model.cfg.delta_scale_m,
                 real=not synthetic,
-                symmetric=model.cfg.symmetric_keypoints,
+                pairs=model.cfg.keypoint_pairs,
             )
             for k, v in terms.items():
                 sums[k] = sums.get(k, 0.0) + float(v) * len(samples)

@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 import torch
 
 from bike8d.errors import Bike8dError
-from bike8d.geometry.camera import project
+from bike8d.geometry.camera import depth, project
 from bike8d.geometry.crop import crop_points, normalise_crop
 from bike8d.kinematics.keypoints import FLIP_PAIRS
 from bike8d.kinematics.pose import (
@@ -118,7 +118,7 @@ def _masked_l2(a: torch.Tensor, b: torch.Tensor, vis: torch.Tensor, symmetric: b
 
     symmetric: each left/right pair (handles, pedals) is scored under the better of its two
     assignments, per sample — the head then finds "the two pedals" without having to tell which is
-    which; the pose (which side faces the camera) settles that (see Bike8dNet.fit).
+    which; the pose settles that (see Bike8dNet.fit).
     """
     m = (vis > 0).to(a.dtype)  # (B, 11)
     e = ((a - b) ** 2).sum(-1) * m  # (B, 11)
@@ -132,8 +132,32 @@ def _masked_l2(a: torch.Tensor, b: torch.Tensor, vis: torch.Tensor, symmetric: b
     return e.sum() / (2 * m.sum()).clamp_min(1)
 
 
-def loss_2DK(out, batch, symmetric: bool = False) -> torch.Tensor:
-    return _masked_l2(out["kp2d"], batch["kp2d"].to(out["kp2d"].dtype), batch["vis"], symmetric)
+def order_pairs_by_depth(kp: torch.Tensor, vis: torch.Tensor, keypoints_3d: torch.Tensor, C: torch.Tensor):
+    """Rename each left/right pair of kp (B, 11, 2) and vis (B, 11) as (nearer, farther) by the camera
+    depth of keypoints_3d (B, 11, 3): slot `left` holds the nearer one. -> (kp, vis)."""
+    d = depth(keypoints_3d, C)  # (B, 11)
+    kp, vis = kp.clone(), vis.clone()
+    for i, j in FLIP_PAIRS:
+        swap = d[:, j] < d[:, i]
+        ki, kj, vi, vj = kp[:, i].clone(), kp[:, j].clone(), vis[:, i].clone(), vis[:, j].clone()
+        kp[:, i], kp[:, j] = torch.where(swap[:, None], kj, ki), torch.where(swap[:, None], ki, kj)
+        vis[:, i], vis[:, j] = torch.where(swap, vj, vi), torch.where(swap, vi, vj)
+    return kp, vis
+
+
+def _pair_targets(target, vis, keypoints_3d, batch, pairs: str, real: bool):
+    """(target, vis, symmetric) for the 2D terms under the head's pair naming (model.keypoint_pairs)."""
+    if pairs == "depth" and not real:
+        target, vis = order_pairs_by_depth(target, vis, keypoints_3d, batch["C"].to(keypoints_3d.dtype))
+        return target, vis, False
+    return target, vis, pairs != "named"  # "either", and "depth" without 3D (real batches)
+
+
+def loss_2DK(out, batch, pairs: str = "named", real: bool = False) -> torch.Tensor:
+    target, vis, sym = _pair_targets(
+        batch["kp2d"].to(out["kp2d"].dtype), batch["vis"], batch.get("keypoints_3d"), batch, pairs, real
+    )
+    return _masked_l2(out["kp2d"], target, vis, sym)
 
 
 def projected_crop_keypoints(keypoints_3d, batch) -> torch.Tensor:
@@ -142,9 +166,12 @@ def projected_crop_keypoints(keypoints_3d, batch) -> torch.Tensor:
     return normalise_crop(crop_points(uv, batch["box"].to(keypoints_3d.dtype), CROP_REF), CROP_REF)
 
 
-def loss_2Dcon(out, batch, symmetric: bool = False) -> torch.Tensor:
+def loss_2Dcon(out, batch, pairs: str = "named") -> torch.Tensor:
+    """Dec_2DK against the projected 3D keypoints; under "depth" naming the projected pairs are ordered
+    by the predicted 3D keypoints' depth (the visibility labels travel with the keypoints)."""
     projected = projected_crop_keypoints(out["keypoints_3d"], batch)
-    return _masked_l2(out["kp2d"], projected, batch["vis"], symmetric)
+    target, vis, sym = _pair_targets(projected, batch["vis"], out["keypoints_3d"], batch, pairs, False)
+    return _masked_l2(out["kp2d"], target, vis, sym)
 
 
 def loss_aux(out, batch) -> torch.Tensor:
@@ -158,10 +185,11 @@ def compute_losses(
     kappa_mu: torch.Tensor | None = None,
     delta_scale_m: float = 0.1,
     real: bool = False,
-    symmetric: bool = False,
+    pairs: str = "named",
 ) -> dict[str, torch.Tensor]:
     """The active (unweighted) terms as {name: scalar}; a real batch gets only 2DK and aux.
-    symmetric: the 2D terms score left/right pairs either way round (model.symmetric_keypoints)."""
+    pairs: how Dec_2DK names the left/right pairs (model.keypoint_pairs): "named" (the SPEC's left /
+    right), "either" (no identity: the better assignment is scored) or "depth" (nearer, farther)."""
     terms: dict[str, torch.Tensor] = {}
     for name in cfg.active(REAL_TERMS if real else TERMS):
         if name == "R":
@@ -173,9 +201,9 @@ def compute_losses(
         elif name == "3D":
             terms[name] = loss_3D(out, batch, kappa_mu, delta_scale_m)
         elif name == "2DK":
-            terms[name] = loss_2DK(out, batch, symmetric)
+            terms[name] = loss_2DK(out, batch, pairs, real)
         elif name == "2Dcon":
-            terms[name] = loss_2Dcon(out, batch, symmetric)
+            terms[name] = loss_2Dcon(out, batch, pairs)
         elif name == "aux":
             terms[name] = loss_aux(out, batch)
     return terms

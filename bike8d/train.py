@@ -175,7 +175,7 @@ def synthetic_step(model, optimizer, batch: dict, cfg: Config) -> dict[str, torc
     model.train()
     out = model(batch["crop"], batch["image"], batch["box_info"])
     terms = compute_losses(
-        out, batch, cfg.loss, net.kappa_mu, net.cfg.delta_scale_m, symmetric=net.cfg.symmetric_keypoints
+        out, batch, cfg.loss, net.kappa_mu, net.cfg.delta_scale_m, pairs=net.cfg.keypoint_pairs
     )
     loss = total_loss(terms, cfg.loss)
     optimizer.zero_grad(set_to_none=True)
@@ -191,7 +191,7 @@ def real_step(model, optimizer, batch: dict, cfg: Config) -> dict[str, torch.Ten
     net = _unwrap(model)
     set_real_mode(net)
     out = model(batch["crop"], batch["image"], batch["box_info"], real=True)
-    terms = compute_losses(out, batch, cfg.loss, real=True, symmetric=net.cfg.symmetric_keypoints)
+    terms = compute_losses(out, batch, cfg.loss, real=True, pairs=net.cfg.keypoint_pairs)
     if not terms:
         return {}
     loss = total_loss(terms, cfg.loss)

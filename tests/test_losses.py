@@ -179,12 +179,12 @@ def test_symmetric_2d_terms_score_either_assignment_of_each_pair(batch):
     perm[PEDAL_RIGHT], perm[PEDAL_LEFT] = PEDAL_LEFT, PEDAL_RIGHT  # the head names the pedals the other way
     out["kp2d"] = out["kp2d"][:, perm]
     plain = compute_losses(out, batch, LossConfig(), kmu, DELTA_SCALE)
-    sym = compute_losses(out, batch, LossConfig(), kmu, DELTA_SCALE, symmetric=True)
+    sym = compute_losses(out, batch, LossConfig(), kmu, DELTA_SCALE, pairs="either")
     assert float(plain["2DK"]) > 1e-4 and float(plain["2Dcon"]) > 1e-4
     assert float(sym["2DK"]) < 1e-10 and float(sym["2Dcon"]) < 1e-8
     # a real error is still an error, and the better assignment is taken per sample and per pair
     out["kp2d"][0, LEFT_HANDLE] += 0.1
-    sym2 = compute_losses(out, batch, LossConfig(), kmu, DELTA_SCALE, symmetric=True)
+    sym2 = compute_losses(out, batch, LossConfig(), kmu, DELTA_SCALE, pairs="either")
     nvis = float((batch["vis"] > 0).sum())
     expected = 2 * 0.1**2 / (2 * nvis) if batch["vis"][0, LEFT_HANDLE] > 0 else 0.0
     assert float(sym2["2DK"]) == pytest.approx(expected, rel=1e-3, abs=1e-12)
@@ -196,5 +196,27 @@ def test_symmetric_pair_uses_the_matched_keypoints_visibility(batch):
     b["vis"] = batch["vis"].clone()
     b["vis"][:, PEDAL_LEFT] = 0
     out["kp2d"][:, PEDAL_LEFT] += 0.5  # wrong only where nothing is labelled: free under either assignment
-    terms = compute_losses(out, b, LossConfig(), kmu, DELTA_SCALE, symmetric=True)
+    terms = compute_losses(out, b, LossConfig(), kmu, DELTA_SCALE, pairs="either")
     assert float(terms["2DK"]) < 1e-10
+
+
+def test_depth_named_pairs_are_scored_nearer_first(batch):
+    from bike8d.geometry.camera import depth
+    from bike8d.losses import order_pairs_by_depth
+
+    out, kmu = truth(batch)
+    z = depth(batch["keypoints_3d"], batch["C"])
+    kp, vis = order_pairs_by_depth(batch["kp2d"], batch["vis"], batch["keypoints_3d"], batch["C"])
+    for i, j in ((LEFT_HANDLE, 1), (PEDAL_RIGHT, PEDAL_LEFT)):
+        near_i = z[:, i] <= z[:, j]
+        assert torch.equal(kp[near_i, i], batch["kp2d"][near_i, i])
+        assert torch.equal(kp[~near_i, i], batch["kp2d"][~near_i, j])
+        assert torch.equal(vis[~near_i, i], batch["vis"][~near_i, j])
+    out["kp2d"] = kp.clone()  # a head that names pairs nearer-first
+    depth_terms = compute_losses(out, batch, LossConfig(), kmu, DELTA_SCALE, pairs="depth")
+    assert float(depth_terms["2DK"]) < 1e-10 and float(depth_terms["2Dcon"]) < 1e-8
+    if not torch.equal(kp, batch["kp2d"]):  # some pair of the set is nearer-right: "named" sees an error
+        assert float(compute_losses(out, batch, LossConfig(), kmu, DELTA_SCALE)["2DK"]) > 1e-6
+    # real batches (no 3D) fall back to either assignment
+    real = compute_losses(out, batch, LossConfig(), kmu, DELTA_SCALE, real=True, pairs="depth")
+    assert float(real["2DK"]) < 1e-10

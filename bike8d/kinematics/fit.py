@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import torch
 
-from bike8d.geometry.camera import project
+from bike8d.geometry.camera import depth, project
 from bike8d.geometry.crop import crop_points, normalise_crop
 from bike8d.kinematics.articulation import repose
 from bike8d.kinematics.keypoints import FIXED, FLIP_PAIRS, PEDALLED, STEERED
@@ -72,7 +72,8 @@ def fit_articulation(
     step_deg: float = 2.0,
     sigma: float = 0.03,
     prior_deg: float | None = None,
-    symmetric: bool = False,
+    pairs: str = "named",
+    swap_penalty: float = 4.0,
 ) -> torch.Tensor:
     """Re-estimate articulation angles from 2D keypoints (see the module docstring).
 
@@ -82,8 +83,9 @@ def fit_articulation(
         kp2d: (B, 11, 2) observed keypoints on I_b, normalised crop coordinates.
         K: (B, 3, 3), C: (B, 3) the camera; box: (B, 4) COCO boxes.
         params: which angles to fit, among "theta_p", "theta_s" (fitted in that order).
-        symmetric: the observed left/right pairs carry no identity (a symmetric keypoint head):
-            each candidate is scored under the better assignment of each pair.
+        pairs: how kp2d names the handle and pedal pairs: "named" (SPEC left / right), "either" (no
+            identity: each candidate is scored under the better assignment of each pair) or "depth"
+            (slot left = the nearer one: scored so, or the other way round for `swap_penalty` more).
     Returns (B, 8) the pose with the fitted angles.
     """
     dt = torch.float64
@@ -100,23 +102,31 @@ def fit_articulation(
         G = grid.numel()
         cand = pose[:, None, :].repeat(1, G, 1)
         cand[..., idx] = grid
-        uv = _to_crop(
-            repose(kc[:, None], cand)[:, :, list(moving)], K[:, None], C[:, None], box[:, None], crop_size
-        )
+        X = repose(kc[:, None], cand)[:, :, list(moving)]  # (B, G, M, 3) world
+        uv = _to_crop(X, K[:, None], C[:, None], box[:, None], crop_size)
         uv = s[:, None, None, None] * torch.einsum("bij,bgkj->bgki", R, uv) + t[:, None, None, :]
         obs = kp2d[:, None, list(moving)]  # (B, 1, M, 2)
-        cost = ((uv - obs) ** 2).sum(-1)  # (B, G, M)
-        if symmetric:
+        cost = ((uv - obs) ** 2).sum(-1) / sigma**2  # (B, G, M)
+        if pairs != "named":
+            cost = cost.clone()
             for i, j in FLIP_PAIRS:
-                if i in moving and j in moving:
-                    a, b = moving.index(i), moving.index(j)
-                    swap = ((uv[..., a, :] - obs[..., b, :]) ** 2).sum(-1) + (
-                        (uv[..., b, :] - obs[..., a, :]) ** 2
-                    ).sum(-1)
-                    best = torch.minimum(cost[..., a] + cost[..., b], swap)
-                    cost = cost.clone()
-                    cost[..., a], cost[..., b] = best, 0.0
-        cost = cost.sum(-1) / sigma**2  # (B, G)
+                if i not in moving or j not in moving:
+                    continue
+                a, b = moving.index(i), moving.index(j)
+                same = cost[..., a] + cost[..., b]
+                swap = (
+                    ((uv[..., a, :] - obs[..., b, :]) ** 2).sum(-1)
+                    + ((uv[..., b, :] - obs[..., a, :]) ** 2).sum(-1)
+                ) / sigma**2
+                if pairs == "depth":  # slot i holds the nearer keypoint; the other reading costs a penalty
+                    z = depth(X, C[:, None])  # (B, G, M)
+                    i_near = z[..., a] <= z[..., b]
+                    same, swap = (
+                        torch.where(i_near, same, swap),
+                        torch.where(i_near, swap, same) + swap_penalty,
+                    )
+                cost[..., a], cost[..., b] = torch.minimum(same, swap), 0.0
+        cost = cost.sum(-1)  # (B, G)
         if prior_deg is not None:
             d = grid[None] - pose[:, idx : idx + 1]
             if name in PERIODIC:

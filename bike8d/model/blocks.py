@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 
 import torch
+import torch.nn.functional as F
 from torch import nn
 
 from bike8d.kinematics.keypoints import NUM_KEYPOINTS
@@ -123,24 +124,22 @@ class KeypointDecoder(nn.Module):
 
 
 class HeatmapKeypointDecoder(nn.Module):
-    """Dec_2DK, spatial variant: encoder latent -> conv stages (x2 upsampling each) -> 11 heatmaps ->
-    spatial softmax -> expected position (integral regression, "soft-argmax").
+    """Dec_2DK, spatial variant: encoder maps -> top-down path (x2 upsampling, plus the encoder's map
+    of that resolution when it has one, as in a feature pyramid) -> 11 heatmaps -> spatial softmax ->
+    expected position (integral regression, "soft-argmax").
 
     The token decoder reads the keypoints from f_K, a 256-vector after global pooling, which keeps
     where the bicycle is but blurs where its small parts are (on the CPU default the pedals stayed a
-    crank length off). Heatmaps keep the latent's layout, so a pedal is found where it is seen.
+    crank length off). Heatmaps keep the image's layout, so a pedal is found where it is seen.
     Returns (B, 11, 2) in normalised crop coordinates (cell centres: within (-1, 1), like tanh).
     """
 
-    def __init__(self, cin: int, channels: int, upsample: int = 1):
+    def __init__(self, feature_channels: list[int], channels: int, upsample: int = 1):
         super().__init__()
-        layers: list[nn.Module] = [ResBlock(cin, channels)]
-        for _ in range(upsample):
-            layers += [
-                nn.Upsample(scale_factor=2, mode="bilinear", align_corners=False),
-                ResBlock(channels, channels),
-            ]
-        self.net = nn.Sequential(*layers)
+        self.top = ResBlock(feature_channels[-1], channels)
+        finer = list(reversed(feature_channels[:-1]))[:upsample]  # the maps the path meets, coarse first
+        self.lateral = nn.ModuleList(nn.Conv2d(c, channels, 1, bias=False) for c in finer)
+        self.up = nn.ModuleList(ResBlock(channels, channels) for _ in range(upsample))
         self.out = nn.Conv2d(channels, NUM_KEYPOINTS, 1)
 
     @staticmethod
@@ -152,5 +151,12 @@ class HeatmapKeypointDecoder(nn.Module):
         ys = (2 * torch.arange(H, dtype=p.dtype, device=p.device) + 1) / H - 1
         return torch.stack([(p.sum(2) * xs).sum(-1), (p.sum(3) * ys).sum(-1)], -1)
 
-    def forward(self, z: torch.Tensor) -> torch.Tensor:
-        return self.soft_argmax(self.out(self.net(z)))  # (B, 11, 2)
+    def forward(self, feats: list[torch.Tensor]) -> torch.Tensor:
+        x = self.top(feats[-1])
+        finer = list(reversed(feats[:-1]))
+        for k, block in enumerate(self.up):
+            x = F.interpolate(x, scale_factor=2, mode="bilinear", align_corners=False)
+            if k < len(self.lateral):
+                x = x + self.lateral[k](finer[k])
+            x = block(x)
+        return self.soft_argmax(self.out(x))  # (B, 11, 2)

@@ -30,7 +30,12 @@ IMAGENET_STD = (0.229, 0.224, 0.225)
 
 
 class Encoder(nn.Module):
-    """Interface: forward(images (B, 3, H, W) in [0, 1]) -> (B, out_channels, H / stride, W / stride)."""
+    """Interface: forward(images (B, 3, H, W) in [0, 1]) -> (B, out_channels, H / stride, W / stride).
+
+    features(images) -> the latent and, before it, finer maps (finest last but one): [..., latent];
+    `feature_channels` lists their channels in the same order. Encoders without finer maps return
+    [latent] (the default).
+    """
 
     out_channels: int
     stride: int
@@ -39,6 +44,13 @@ class Encoder(nn.Module):
     def out_size(self, size: int) -> int:
         """Side of the latent for a square input of `size` px."""
         return size // self.stride
+
+    @property
+    def feature_channels(self) -> list[int]:
+        return [self.out_channels]
+
+    def features(self, x: torch.Tensor) -> list[torch.Tensor]:
+        return [self(x)]
 
 
 class ConvEncoder(Encoder):
@@ -57,17 +69,31 @@ class ConvEncoder(Encoder):
             nn.BatchNorm2d(stem),
             nn.ReLU(inplace=True),
         ]
+        self.stem = nn.Sequential(*layers)
+        stages = []
         c = stem
         for w, n in zip(widths, blocks):
-            layers.append(ResBlock(c, w, stride=2))
-            layers += [ResBlock(w, w) for _ in range(n - 1)]
+            stages.append(nn.Sequential(ResBlock(c, w, stride=2), *[ResBlock(w, w) for _ in range(n - 1)]))
             c = w
-        self.net = nn.Sequential(*layers)
+        self.stages = nn.ModuleList(stages)
         self.out_channels = c
         self.stride = 2 ** (1 + len(widths))
+        self._widths = list(widths)
+
+    @property
+    def feature_channels(self) -> list[int]:
+        return self._widths  # one map a stage: strides 4, 8, ..., the latent last
+
+    def features(self, x: torch.Tensor) -> list[torch.Tensor]:
+        x = self.stem((x - self.mean) / self.std)
+        out = []
+        for stage in self.stages:
+            x = stage(x)
+            out.append(x)
+        return out
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return self.net((x - self.mean) / self.std)
+        return self.features(x)[-1]
 
 
 class SamEncoder(Encoder):

@@ -55,6 +55,7 @@ from bike8d.model.encoders import ENCODERS, Encoder
 
 BOX_INFO_DIM = 4
 KEYPOINT_HEADS = ("tokens", "heatmap")
+KEYPOINT_PAIRS = ("named", "either", "depth")
 
 
 @dataclass
@@ -79,9 +80,11 @@ class NetworkConfig:
     keypoint_head: str = "tokens"  # Dec_2DK: "tokens" (the paper: f_K -> 11 tokens, self-attention)
     # or "heatmap" (soft-argmax heatmaps on the encoder latent; see blocks.HeatmapKeypointDecoder)
     heatmap_channels: int = 64  # heatmap head width
-    heatmap_upsample: int = 1  # x2 upsampling stages of the heatmap head (latent 12 x 12 -> 24 x 24)
-    symmetric_keypoints: bool = False  # Dec_2DK's left/right pairs carry no identity: the 2D losses
-    # score either assignment, the pose assigns them (fit); see losses._masked_l2
+    heatmap_upsample: int = 1  # x2 upsampling stages of the heatmap head, each meeting the encoder's
+    # map of its resolution (conv, crop 192: latent 12 x 12 -> 24 x 24 with upsample 1, 48 x 48 with 2)
+    keypoint_pairs: str = "named"  # how Dec_2DK names the handle and pedal pairs: "named" (the SPEC's
+    # left / right, the paper), "either" (no identity), "depth" (nearer, farther: what occlusion shows);
+    # the fitted pose gives them their SPEC names back (fit). See losses._pair_targets, kinematics.fit
     heads_see_keypoints: bool = False  # Dec_R and Dec_ps also read Dec_2DK's keypoints (detached)
     keypoint_gain: float = 4.0  # those 22 numbers x this: as loud as the 256 features of f_K
     token_dim: int = 64  # Dec_2DK keypoint token width
@@ -92,6 +95,7 @@ class NetworkConfig:
     # ("theta_p", "theta_s") to Dec_2DK's keypoints (kinematics.fit); [] = the network's own values
     fit_sigma: float = 0.03  # expected keypoint error of the fit, normalised crop units
     fit_prior_deg: float | None = None  # prior around the network's angle; None = keypoints alone
+    fit_swap_penalty: float = 4.0  # "depth" pairs: cost (in sigma^2) of reading a pair the other way
     fit_pose: bool = False  # then all 8 parameters: MAP of keypoints and pose (kinematics.refine_pose)
     fit_pose_prior: list[float] = field(  # its prior sigmas around the network's pose (deg / m, SPEC order)
         default_factory=lambda: [30.0, 15.0, 2.5, 15.0, 1.5, 0.05, 0.04, 0.5]
@@ -191,13 +195,14 @@ class Bike8dNet(nn.Module):
         if image.dtype == torch.uint8:
             image = image.float() / 255
         box_info = box_info.float() * self.cfg.box_info_gain  # (B, 4)
-        lat_k = self.encoder_k(crop)  # (B, C, h, h)
-        zk = self.adaptor_k(lat_k)  # (B, latent_dim)
+        heat = self.cfg.keypoint_head == "heatmap"
+        feats_k = self.encoder_k.features(crop) if heat else [self.encoder_k(crop)]  # [..., (B, C, h, h)]
+        zk = self.adaptor_k(feats_k[-1])  # (B, latent_dim)
         f_k = self.l_k(zk, box_info)  # (B, feature_dim)
         zt = self.adaptor_t(
             (self.encoder_k if self.shared_encoder else self.encoder_t)(image)
         )  # (B, latent_dim)
-        kp2d = self.dec_2dk(lat_k if self.cfg.keypoint_head == "heatmap" else f_k)  # (B, 11, 2)
+        kp2d = self.dec_2dk(feats_k if heat else f_k)  # (B, 11, 2)
         out = {"kp2d": kp2d, "aux": self.dec_aux(zt)}
         if real:
             return out
@@ -241,7 +246,7 @@ class Bike8dNet(nn.Module):
         keypoints given the rest of the pose; returns a new output dict (pose, keypoints_3d, heading)
         or `out` itself when nothing is fitted. K (B, 3, 3), C (B, 3): the camera; box (B, 4) COCO."""
         cfg = self.cfg
-        if not cfg.fit_articulation and not cfg.fit_pose and not cfg.symmetric_keypoints:
+        if not cfg.fit_articulation and not cfg.fit_pose and cfg.keypoint_pairs == "named":
             return out
         bad = sorted(set(cfg.fit_articulation) - set(ARTICULATIONS))
         if bad:
@@ -258,7 +263,8 @@ class Bike8dNet(nn.Module):
                 params=tuple(cfg.fit_articulation),
                 sigma=cfg.fit_sigma,
                 prior_deg=cfg.fit_prior_deg,
-                symmetric=cfg.symmetric_keypoints,
+                pairs=cfg.keypoint_pairs,
+                swap_penalty=cfg.fit_swap_penalty,
             )
         if cfg.fit_pose:
             pose = refine_pose(
@@ -267,12 +273,12 @@ class Bike8dNet(nn.Module):
                 *args[2:],
                 cfg.fit_pose_prior,
                 sigma=cfg.fit_sigma,
-                symmetric=cfg.symmetric_keypoints,
+                symmetric=cfg.keypoint_pairs != "named",
             )
         pose = pose.to(out["pose"].dtype)
         bike = self.bicycle(pose, out["canonical"] - self.kappa_mu)
         kp2d = out["kp2d"]
-        if cfg.symmetric_keypoints:  # the pose says which pedal and which handle is which
+        if cfg.keypoint_pairs != "named":  # the pose says which pedal and which handle is which
             ref = project_to_crop(bike.canonical, pose, K, C, box).to(kp2d.dtype)
             kp2d = assign_pairs(kp2d, ref)
         return {**out, "pose": pose, "kp2d": kp2d, "keypoints_3d": bike.keypoints_3d, "heading": bike.heading}
@@ -284,6 +290,10 @@ def build_network(cfg: NetworkConfig, kappa_mu: torch.Tensor | None = None) -> B
     if cfg.keypoint_head not in KEYPOINT_HEADS:
         raise Bike8dError(
             f"model.keypoint_head: unknown head {cfg.keypoint_head!r}; known: {', '.join(KEYPOINT_HEADS)}"
+        )
+    if cfg.keypoint_pairs not in KEYPOINT_PAIRS:
+        raise Bike8dError(
+            f"model.keypoint_pairs: unknown naming {cfg.keypoint_pairs!r}; known: {', '.join(KEYPOINT_PAIRS)}"
         )
     if cfg.encoder not in ENCODERS:
         raise Bike8dError(f"model.encoder: unknown encoder {cfg.encoder!r}; known: {', '.join(ENCODERS)}")
@@ -320,7 +330,7 @@ def build_network(cfg: NetworkConfig, kappa_mu: torch.Tensor | None = None) -> B
         l_k,
         l_t,
         dec_2dk=(
-            HeatmapKeypointDecoder(encoder_k.out_channels, cfg.heatmap_channels, cfg.heatmap_upsample)
+            HeatmapKeypointDecoder(encoder_k.feature_channels, cfg.heatmap_channels, cfg.heatmap_upsample)
             if cfg.keypoint_head == "heatmap"
             else KeypointDecoder(f, cfg.token_dim, cfg.attn_heads)
         ),

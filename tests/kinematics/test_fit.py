@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 import torch
 
-from bike8d.geometry.camera import Camera, project
+from bike8d.geometry.camera import Camera, depth, project
 from bike8d.geometry.crop import crop_points, normalise_crop
 from bike8d.kinematics.articulation import repose
 from bike8d.kinematics.fit import assign_pairs, fit_articulation, project_to_crop, refine_pose, similarity_2d
@@ -115,7 +115,7 @@ def test_symmetric_fit_finds_the_angle_whichever_way_the_pedals_are_named():
     kp[::2, [PEDAL_RIGHT, PEDAL_LEFT]] = kp[::2, [PEDAL_LEFT, PEDAL_RIGHT]]  # half of them named wrongly
     start = sc["pose"].clone()
     fit = fit_articulation(
-        sc["kc"], start, kp, sc["K"], sc["C"], sc["box"], params=("theta_p",), step_deg=1.0, symmetric=True
+        sc["kc"], start, kp, sc["K"], sc["C"], sc["box"], params=("theta_p",), step_deg=1.0, pairs="either"
     )
     # exact for one of the two assignments: the true angle, or (identity lost) nearly its half turn
     err = _wrap(fit[:, THETA_P] - sc["pose"][:, THETA_P]).abs()
@@ -130,7 +130,7 @@ def test_symmetric_fit_finds_the_angle_whichever_way_the_pedals_are_named():
         sc["box"],
         params=("theta_p",),
         step_deg=1.0,
-        symmetric=True,
+        pairs="either",
         prior_deg=60.0,
         sigma=0.03,
     )
@@ -169,3 +169,21 @@ def test_refine_pose_recovers_the_pose_from_exact_keypoints():
         torch.where(torch.isin(torch.arange(8), torch.tensor([THETA_P, THETA_Y])), _wrap(start), start),
         atol=1e-6,
     )
+
+
+def test_depth_ordered_pairs_settle_the_half_turn():
+    sc = _scene(64, seed=9)
+    X = repose(sc["kc"], sc["pose"])
+    z = depth(X, sc["C"])
+    kp = sc["kp"].clone()
+    for i, j in ((LEFT_HANDLE, RIGHT_HANDLE), (PEDAL_RIGHT, PEDAL_LEFT)):
+        swap = z[:, j] < z[:, i]  # slot i holds the nearer one
+        kp[swap, i], kp[swap, j] = sc["kp"][swap, j], sc["kp"][swap, i]
+    start = sc["pose"].clone()
+    start[:, [THETA_P, THETA_S]] = 0.0
+    fit = fit_articulation(sc["kc"], start, kp, sc["K"], sc["C"], sc["box"], step_deg=1.0, pairs="depth")
+    assert _wrap(fit[:, THETA_P] - sc["pose"][:, THETA_P]).abs().max() <= 0.5 + 1e-9  # the full circle
+    assert (fit[:, THETA_S] - sc["pose"][:, THETA_S]).abs().max() <= 0.5 + 1e-9
+    # read as SPEC names, depth-ordered keypoints give wrong angles wherever the right side is farther
+    named = fit_articulation(sc["kc"], start, kp, sc["K"], sc["C"], sc["box"], step_deg=1.0)
+    assert _wrap(named[:, THETA_P] - sc["pose"][:, THETA_P]).abs().mean() > 20.0

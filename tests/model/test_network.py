@@ -159,7 +159,16 @@ def test_single_angle_head_option():
     assert "theta_p2_vec" not in out and out["pose"].shape == (2, 8)
 
 
-@pytest.mark.parametrize("variant", [{}, {"keypoint_head": "heatmap"}, {"heads_see_keypoints": True}])
+@pytest.mark.parametrize(
+    "variant",
+    [
+        {},
+        {"keypoint_head": "heatmap"},
+        {"keypoint_head": "heatmap", "heatmap_upsample": 2},
+        {"keypoint_head": "heatmap", "heatmap_upsample": 3},  # past the finest encoder map: plain upsampling
+        {"heads_see_keypoints": True},
+    ],
+)
 def test_keypoint_head_variants_train_every_parameter(variant):
     torch.manual_seed(0)
     cfg = tiny(**variant)
@@ -182,6 +191,13 @@ def test_soft_argmax_reads_the_peak_position():
     assert torch.allclose(xy[0, 1], torch.zeros(2), atol=1e-6)
 
 
+def test_unknown_keypoint_head_or_pair_naming_is_an_error():
+    with pytest.raises(Bike8dError, match="keypoint_head"):
+        build_network(tiny(keypoint_head="dense"), KMU)
+    with pytest.raises(Bike8dError, match="keypoint_pairs"):
+        build_network(tiny(keypoint_pairs="mirror"), KMU)
+
+
 def test_fit_is_a_no_op_by_default_and_checks_its_config():
     torch.manual_seed(0)
     cfg = tiny()
@@ -199,7 +215,7 @@ def test_fit_with_symmetric_keypoints_names_the_pairs_by_the_pose():
     from bike8d.kinematics.fit import project_to_crop
 
     torch.manual_seed(0)
-    cfg = tiny(symmetric_keypoints=True, fit_articulation=["theta_p", "theta_s"])
+    cfg = tiny(keypoint_pairs="either", fit_articulation=["theta_p", "theta_s"])
     net = build_network(cfg, KMU).eval()
     with torch.no_grad():
         out = net(*inputs(4, cfg))
@@ -223,3 +239,14 @@ def test_fit_with_symmetric_keypoints_names_the_pairs_by_the_pose():
     swapped = ((fitted["kp2d"][:, [1, 0, 6, 5]] - ref[:, [0, 1, 5, 6]]) ** 2).sum(-1).sum(-1)
     assert (same <= swapped).all()
     assert torch.equal(fitted["pose"][:, 2:], out["pose"][:, 2:])
+
+
+def test_conv_encoder_features_end_in_the_latent():
+    from bike8d.model.encoders import ConvEncoder
+
+    enc = ConvEncoder((8, 16, 24), (1, 2, 1), 8).eval()
+    x = torch.rand(2, 3, 64, 64)
+    feats = enc.features(x)
+    assert [f.shape[1] for f in feats] == enc.feature_channels == [8, 16, 24]
+    assert [f.shape[-1] for f in feats] == [16, 8, 4]  # strides 4, 8, 16
+    assert torch.equal(feats[-1], enc(x)) and enc.out_size(64) == 4
