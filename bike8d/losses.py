@@ -20,7 +20,7 @@ import torch
 from bike8d.errors import Bike8dError
 from bike8d.geometry.camera import depth, project
 from bike8d.geometry.crop import crop_points, normalise_crop
-from bike8d.kinematics.keypoints import FLIP_PAIRS
+from bike8d.kinematics.keypoints import FLIP_PAIRS, FLIP_PERMUTATION
 from bike8d.kinematics.pose import (
     DOMAIN_CENTRE,
     DOMAIN_HALF,
@@ -33,8 +33,10 @@ from bike8d.kinematics.pose import (
     THETA_Z,
 )
 
-TERMS = ("R", "T", "ps", "3D", "2DK", "2Dcon", "aux")
-REAL_TERMS = ("2DK", "aux")  # what a real (2D-only) batch can supervise
+TERMS = ("R", "T", "ps", "3D", "2DK", "2Dcon", "aux")  # the paper's seven
+EXTRA_TERMS = ("heat",)  # ours, off by default (weight 0): see loss_heat
+ALL_TERMS = TERMS + EXTRA_TERMS
+REAL_TERMS = ("2DK", "aux", "heat")  # what a real (2D-only) batch can supervise
 # Ablation rows of the paper's Table 4 and its 6D mode, as `disabled` lists.
 ABLATIONS: dict[str, tuple[str, ...]] = {
     "full": (),
@@ -55,6 +57,8 @@ class LossConfig:
     beta_2DK: float = 1.0  # 2D keypoints on I_b
     beta_2Dcon: float = 1.0  # consistency of Dec_2DK with the projected 3D keypoints
     beta_aux: float = 0.2  # auxiliary 2D box centre
+    beta_heat: float = 0.0  # heatmap shape (keypoint_head: heatmap), not in the paper: 0 = off
+    heat_sigma: float = 1.0  # its target Gaussian's sigma, in heatmap cells
     disabled: list[str] = field(
         default_factory=list
     )  # terms switched off, e.g. [ps] or the 6D mode ("off" is a YAML boolean)
@@ -62,10 +66,10 @@ class LossConfig:
     def weight(self, name: str) -> float:
         return getattr(self, f"beta_{name}")
 
-    def active(self, names=TERMS) -> tuple[str, ...]:
-        bad = sorted(set(self.disabled) - set(TERMS))
+    def active(self, names=ALL_TERMS) -> tuple[str, ...]:
+        bad = sorted(set(self.disabled) - set(ALL_TERMS))
         if bad:
-            raise Bike8dError(f"loss.disabled: unknown term(s) {bad}; terms are {list(TERMS)}")
+            raise Bike8dError(f"loss.disabled: unknown term(s) {bad}; terms are {list(ALL_TERMS)}")
         return tuple(n for n in names if n not in self.disabled and self.weight(n) != 0)
 
 
@@ -174,6 +178,42 @@ def loss_2Dcon(out, batch, pairs: str = "named") -> torch.Tensor:
     return _masked_l2(out["kp2d"], target, vis, sym)
 
 
+def loss_heat(out, batch, sigma: float, pairs: str = "named", real: bool = False) -> torch.Tensor:
+    """KL(target || heatmap): Dec_2DK's softmax heatmaps against a Gaussian of `sigma` cells at the
+    labelled keypoint (vis > 0), named as for L_2DK. Integral regression alone supervises only each
+    heatmap's mean, which leaves small parts blurred for long; this term asks for a peak where the part
+    is (the regulariser of DSNT, Nibali et al. 2018). 0 for heads without heatmaps."""
+    if "heatmap" not in out:
+        return out["kp2d"].new_zeros(())
+    logp = out["heatmap"]  # (B, 11, H, W) log-probabilities
+    H, W = logp.shape[-2:]
+    target, vis, sym = _pair_targets(
+        batch["kp2d"].to(logp.dtype), batch["vis"], batch.get("keypoints_3d"), batch, pairs, real
+    )
+    xs = (2 * torch.arange(W, dtype=logp.dtype, device=logp.device) + 1) / W - 1
+    ys = (2 * torch.arange(H, dtype=logp.dtype, device=logp.device) + 1) / H - 1
+    s2 = 2 * (sigma * 2 / W) ** 2  # sigma cells in normalised units (2 / W per cell)
+
+    def kl(t: torch.Tensor) -> torch.Tensor:  # targets (B, 11, 2) -> (B, 11)
+        gx = torch.exp(-((xs - t[..., :1]) ** 2) / s2)  # (B, 11, W)
+        gy = torch.exp(-((ys - t[..., 1:]) ** 2) / s2)  # (B, 11, H)
+        g = gy[..., :, None] * gx[..., None, :]
+        g = g / g.sum((-1, -2), keepdim=True).clamp_min(1e-12)
+        return (g * (torch.log(g.clamp_min(1e-12)) - logp)).sum((-1, -2))
+
+    m = (vis > 0).to(logp.dtype)
+    e = kl(target) * m
+    if sym:
+        perm = list(FLIP_PERMUTATION)
+        e_swap = kl(target[:, perm]) * m[:, perm]
+        cols = list(e.unbind(1))
+        for i, j in FLIP_PAIRS:
+            same, swap = cols[i] + cols[j], e_swap[:, i] + e_swap[:, j]
+            cols[i], cols[j] = torch.minimum(same, swap), torch.zeros_like(same)
+        e = torch.stack(cols, 1)
+    return e.sum() / m.sum().clamp_min(1)
+
+
 def loss_aux(out, batch) -> torch.Tensor:
     return ((out["aux"] - batch["box_info"][:, :2].to(out["aux"].dtype)) ** 2).mean()
 
@@ -191,7 +231,7 @@ def compute_losses(
     pairs: how Dec_2DK names the left/right pairs (model.keypoint_pairs): "named" (the SPEC's left /
     right), "either" (no identity: the better assignment is scored) or "depth" (nearer, farther)."""
     terms: dict[str, torch.Tensor] = {}
-    for name in cfg.active(REAL_TERMS if real else TERMS):
+    for name in cfg.active(REAL_TERMS if real else ALL_TERMS):
         if name == "R":
             terms[name] = loss_R(out, batch)
         elif name == "T":
@@ -206,6 +246,8 @@ def compute_losses(
             terms[name] = loss_2Dcon(out, batch, pairs)
         elif name == "aux":
             terms[name] = loss_aux(out, batch)
+        elif name == "heat":
+            terms[name] = loss_heat(out, batch, cfg.heat_sigma, pairs, real)
     return terms
 
 

@@ -20,6 +20,13 @@ model:
   dropout: 0.1
   token_dim: 64
   attn_heads: 4
+  # Past the paper (docs/training.md, "Small parts"): spatial keypoints, pairs named by depth, fit.
+  keypoint_head: heatmap     # soft-argmax heatmaps on a feature pyramid, 48 x 48 (paper: tokens)
+  heatmap_upsample: 2
+  heatmap_channels: 32
+  keypoint_pairs: depth      # handles and pedals named (nearer, farther): what occlusion shows
+  heads_see_keypoints: true  # Dec_R and Dec_ps also read the 22 keypoint numbers
+  fit_articulation: [theta_p, theta_s]   # at inference: the angles that best explain the keypoints
 loss:                        # the paper's weights
   beta_R: 1.0
   beta_T: 1.0
@@ -28,6 +35,7 @@ loss:                        # the paper's weights
   beta_2DK: 1.0
   beta_2Dcon: 1.0
   beta_aux: 0.2
+  beta_heat: 0.1             # heatmap peak at the part (not in the paper)
   disabled: []
 train:
   epochs: 16                 # 120k samples on a 7,500-frame training split

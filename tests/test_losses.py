@@ -220,3 +220,44 @@ def test_depth_named_pairs_are_scored_nearer_first(batch):
     # real batches (no 3D) fall back to either assignment
     real = compute_losses(out, batch, LossConfig(), kmu, DELTA_SCALE, real=True, pairs="depth")
     assert float(real["2DK"]) < 1e-10
+
+
+def _gaussian_logp(kp2d: torch.Tensor, H: int, W: int, sigma: float) -> torch.Tensor:
+    xs = (2 * torch.arange(W, dtype=torch.float64) + 1) / W - 1
+    ys = (2 * torch.arange(H, dtype=torch.float64) + 1) / H - 1
+    d2 = (xs - kp2d[..., :1].double()) ** 2
+    e2 = (ys - kp2d[..., 1:].double()) ** 2
+    logits = -(e2[..., :, None] + d2[..., None, :]) / (2 * (sigma * 2 / W) ** 2)
+    return torch.log_softmax(logits.flatten(2), -1).view(*kp2d.shape[:2], H, W)
+
+
+def test_heatmap_term_is_zero_at_the_target_and_respects_pairs_and_visibility(batch):
+    from bike8d.losses import loss_heat
+
+    out, kmu = truth(batch)
+    out["heatmap"] = _gaussian_logp(batch["kp2d"], 24, 24, 1.0)
+    assert float(loss_heat(out, batch, 1.0)) == pytest.approx(0.0, abs=1e-9)
+    assert float(loss_heat(out, batch, 2.0)) > 0.05  # a wider target: a different distribution
+    uniform = dict(out, heatmap=torch.full_like(out["heatmap"], -math.log(24 * 24)))
+    assert float(loss_heat(uniform, batch, 1.0)) > 1.0
+    # a peak at the other pedal: wrong for SPEC names, right when pairs carry no identity
+    perm = list(range(11))
+    perm[PEDAL_RIGHT], perm[PEDAL_LEFT] = PEDAL_LEFT, PEDAL_RIGHT
+    swapped = dict(out, heatmap=out["heatmap"][:, perm])
+    assert float(loss_heat(swapped, batch, 1.0)) > 0.1
+    assert float(loss_heat(swapped, batch, 1.0, pairs="either")) == pytest.approx(0.0, abs=1e-9)
+    b = dict(batch, vis=batch["vis"].clone())
+    b["vis"][:, [PEDAL_RIGHT, PEDAL_LEFT]] = 0
+    assert float(loss_heat(swapped, b, 1.0)) == pytest.approx(0.0, abs=1e-9)
+    # off by default (weight 0: the paper's seven terms only); on, it joins the real-batch terms
+    assert "heat" not in compute_losses(out, batch, LossConfig(), kmu, DELTA_SCALE)
+    on = LossConfig(beta_heat=0.1)
+    assert "heat" in compute_losses(out, batch, on, kmu, DELTA_SCALE, real=True)
+
+
+def test_heatmap_term_joins_synthetic_batches_when_weighted(batch):
+    out, kmu = truth(batch)
+    out["heatmap"] = _gaussian_logp(batch["kp2d"], 12, 12, 1.0)
+    terms = compute_losses(out, batch, LossConfig(beta_heat=0.1), kmu, DELTA_SCALE)
+    assert "heat" in terms and float(terms["heat"]) == pytest.approx(0.0, abs=1e-9)
+    assert float(total_loss(terms, LossConfig(beta_heat=0.1))) == pytest.approx(0.0, abs=1e-6)

@@ -151,7 +151,8 @@ class HeatmapKeypointDecoder(nn.Module):
         ys = (2 * torch.arange(H, dtype=p.dtype, device=p.device) + 1) / H - 1
         return torch.stack([(p.sum(2) * xs).sum(-1), (p.sum(3) * ys).sum(-1)], -1)
 
-    def forward(self, feats: list[torch.Tensor]) -> torch.Tensor:
+    def forward(self, feats: list[torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor]:
+        """-> (keypoints (B, 11, 2), log-probability heatmaps (B, 11, H, W))."""
         x = self.top(feats[-1])
         finer = list(reversed(feats[:-1]))
         for k, block in enumerate(self.up):
@@ -159,4 +160,5 @@ class HeatmapKeypointDecoder(nn.Module):
             if k < len(self.lateral):
                 x = x + self.lateral[k](finer[k])
             x = block(x)
-        return self.soft_argmax(self.out(x))  # (B, 11, 2)
+        logits = self.out(x).float()
+        return self.soft_argmax(logits), torch.log_softmax(logits.flatten(2), -1).view_as(logits)

@@ -202,8 +202,13 @@ class Bike8dNet(nn.Module):
         zt = self.adaptor_t(
             (self.encoder_k if self.shared_encoder else self.encoder_t)(image)
         )  # (B, latent_dim)
-        kp2d = self.dec_2dk(feats_k if heat else f_k)  # (B, 11, 2)
+        if heat:
+            kp2d, heatmap = self.dec_2dk(feats_k)  # (B, 11, 2), (B, 11, H, W) log-probabilities
+        else:
+            kp2d = self.dec_2dk(f_k)  # (B, 11, 2)
         out = {"kp2d": kp2d, "aux": self.dec_aux(zt)}
+        if heat:
+            out["heatmap"] = heatmap
         if real:
             return out
         f_t = self.l_t(zt, box_info)  # (B, feature_dim)
