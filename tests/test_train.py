@@ -312,3 +312,42 @@ def test_ddp_two_processes(sets, tmp_path):
     _, meta = read_checkpoint(tmp_path / "ddp" / "last.safetensors")
     assert meta["state"]["step"] == 2  # 18 samples / (4 x 2 processes) = 2 steps per epoch
     assert json.loads((tmp_path / "ddp" / "metrics.json").read_text())["n"] == 6
+
+
+def test_past_the_paper_options_train_evaluate_and_predict(sets, tmp_path):
+    """Heatmap head + heat term + depth-named pairs + test-time fit, end to end on the tiny sets."""
+    synth, real = sets
+    model = {
+        **TINY_MODEL,
+        "keypoint_head": "heatmap",
+        "heatmap_upsample": 2,
+        "keypoint_pairs": "depth",
+        "heads_see_keypoints": True,
+        "fit_articulation": ["theta_p", "theta_s"],
+        "fit_pose": True,
+    }
+    path = tmp_path / "past.yaml"
+    path.write_text(
+        yaml.safe_dump({"model": model, "train": {**TINY_TRAIN, "epochs": 1}, "loss": {"beta_heat": 0.1}})
+    )
+    run = tmp_path / "run"
+    metrics = train(load_config(path), synth, str(run), real=real)
+    assert SPEC_KEYS <= set(metrics)
+    fitted = evaluate_checkpoint(run, synth, tmp_path / "fit")
+    plain = evaluate_checkpoint(run, synth, tmp_path / "plain", fit=[])
+    assert plain["n"] == fitted["n"]
+    assert fitted["mae"] == pytest.approx(metrics["mae"], rel=1e-5)  # the config's fit, as in training
+    pf = json.loads((tmp_path / "fit" / "predictions.json").read_text())
+    pp = json.loads((tmp_path / "plain" / "predictions.json").read_text())
+    assert [p["pose8d"]["theta_p"] for p in pf] != [p["pose8d"]["theta_p"] for p in pp]
+    pred = Predictor.from_checkpoint(run)
+    img = np.asarray(Image.open(Path(synth) / "00000.png").convert("RGB"))
+    out = pred.predict(img, [[30, 30, 30, 25]])
+    assert np.isfinite(np.asarray(out[0]["keypoints_2d"])).all() and len(out[0]["pose8d"]) == 8
+
+
+def test_evaluate_fit_flag_parsing():
+    from bike8d.evaluate import parse_fit
+
+    assert parse_fit(None) is None and parse_fit("none") == [] and parse_fit("NONE") == []
+    assert parse_fit("theta_p, theta_s,pose") == ["theta_p", "theta_s", "pose"]

@@ -56,6 +56,10 @@ def similarity_2d(src: torch.Tensor, dst: torch.Tensor) -> tuple[torch.Tensor, t
     return scale, R, t
 
 
+def _wrap_deg(d: torch.Tensor) -> torch.Tensor:
+    return torch.remainder(d + 180.0, 360.0) - 180.0
+
+
 def _to_crop(kp3d: torch.Tensor, K, C, box, size: int) -> torch.Tensor:
     return normalise_crop(crop_points(project(kp3d, K, C), box, size), size)
 
@@ -130,7 +134,7 @@ def fit_articulation(
         if prior_deg is not None:
             d = grid[None] - pose[:, idx : idx + 1]
             if name in PERIODIC:
-                d = torch.remainder(d + 180.0, 360.0) - 180.0
+                d = _wrap_deg(d)
             cost = cost + (d / prior_deg) ** 2
         pose[:, idx] = grid[cost.argmin(1)]
     return pose
@@ -152,10 +156,6 @@ def assign_pairs(kp2d: torch.Tensor, reference: torch.Tensor) -> torch.Tensor:
 def project_to_crop(canonical, pose, K, C, box, crop_size: int = 512) -> torch.Tensor:
     """H_b(Proj(repose(canonical, pose))) in normalised crop coordinates, (B, 11, 2)."""
     return _to_crop(repose(canonical, pose), K, C, box, crop_size)
-
-
-def _wrap_deg(d: torch.Tensor) -> torch.Tensor:
-    return torch.remainder(d + 180.0, 360.0) - 180.0
 
 
 def refine_pose(
