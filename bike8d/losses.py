@@ -16,6 +16,7 @@ import math
 from dataclasses import dataclass, field
 
 import torch
+import torch.nn.functional as F
 
 from bike8d.errors import Bike8dError
 from bike8d.geometry.camera import depth, project
@@ -34,7 +35,7 @@ from bike8d.kinematics.pose import (
 )
 
 TERMS = ("R", "T", "ps", "3D", "2DK", "2Dcon", "aux")  # the paper's seven
-EXTRA_TERMS = ("heat",)  # ours, off by default (weight 0): see loss_heat
+EXTRA_TERMS = ("heat", "near")  # ours, off by default (weight 0): see loss_heat, loss_near
 ALL_TERMS = TERMS + EXTRA_TERMS
 REAL_TERMS = ("2DK", "aux", "heat")  # what a real (2D-only) batch can supervise
 # Ablation rows of the paper's Table 4 and its 6D mode, as `disabled` lists.
@@ -59,6 +60,8 @@ class LossConfig:
     beta_aux: float = 0.2  # auxiliary 2D box centre
     beta_heat: float = 0.0  # heatmap shape (keypoint_head: heatmap), not in the paper: 0 = off
     heat_sigma: float = 1.0  # its target Gaussian's sigma, in heatmap cells
+    beta_near: float = 0.0  # which point of an axial pair is nearer (keypoint_pairs: axial): 0 = off
+    near_min_depth_m: float = 0.05  # pairs whose depths differ less carry no near/far label
     disabled: list[str] = field(
         default_factory=list
     )  # terms switched off, e.g. [ps] or the 6D mode ("off" is a YAML boolean)
@@ -154,7 +157,7 @@ def _pair_targets(target, vis, keypoints_3d, batch, pairs: str, real: bool):
     if pairs == "depth" and not real:
         target, vis = order_pairs_by_depth(target, vis, keypoints_3d, batch["C"].to(keypoints_3d.dtype))
         return target, vis, False
-    return target, vis, pairs != "named"  # "either", and "depth" without 3D (real batches)
+    return target, vis, pairs != "named"  # "either", "axial", and "depth" without 3D (real batches)
 
 
 def loss_2DK(out, batch, pairs: str = "named", real: bool = False) -> torch.Tensor:
@@ -202,6 +205,8 @@ def loss_heat(out, batch, sigma: float, pairs: str = "named", real: bool = False
         return (g * (torch.log(g.clamp_min(1e-12)) - logp)).sum((-1, -2))
 
     m = (vis > 0).to(logp.dtype)
+    if pairs == "axial":  # one two-peaked density a pair (both channels carry it): a two-Gaussian target
+        return _heat_axial(logp, target, m, kl, xs, ys, s2)
     e = kl(target) * m
     if sym:
         perm = list(FLIP_PERMUTATION)
@@ -212,6 +217,49 @@ def loss_heat(out, batch, sigma: float, pairs: str = "named", real: bool = False
             cols[i], cols[j] = torch.minimum(same, swap), torch.zeros_like(same)
         e = torch.stack(cols, 1)
     return e.sum() / m.sum().clamp_min(1)
+
+
+def _heat_axial(logp, target, m, kl, xs, ys, s2) -> torch.Tensor:
+    """KL for axial pairs: the pair's density against the mean of its members' Gaussians (visible ones)."""
+    e = kl(target) * m  # (B, 11): the singles, and each pair member against its own Gaussian
+    cols, mcols = list(e.unbind(1)), list(m.unbind(1))
+    for i, j in FLIP_PAIRS:
+        t = torch.stack([target[:, i], target[:, j]], 1)  # (B, 2, 2)
+        w = torch.stack([m[:, i], m[:, j]], 1)  # (B, 2)
+        # KL(mixture || p) = sum_g mix (log mix - log p); mixture of the two Gaussians with weights w
+        dy2 = (ys[:, None] - t[..., 1, None, None]) ** 2  # (B, 2, H, 1)
+        dx2 = (xs[None] - t[..., 0, None, None]) ** 2  # (B, 2, 1, W)
+        g = torch.exp(-(dy2 + dx2) / s2)
+        g = g / g.sum((-1, -2), keepdim=True).clamp_min(1e-12)  # (B, 2, H, W)
+        mix = (g * w[..., None, None]).sum(1) / w.sum(1).clamp_min(1)[:, None, None]
+        any_vis = (w.sum(1) > 0).to(logp.dtype)
+        kl_pair = (mix * (torch.log(mix.clamp_min(1e-12)) - logp[:, i])).sum((-1, -2)) * any_vis
+        cols[i], cols[j] = kl_pair, torch.zeros_like(kl_pair)
+        mcols[i], mcols[j] = any_vis, torch.zeros_like(any_vis)
+    return torch.stack(cols, 1).sum() / torch.stack(mcols, 1).sum().clamp_min(1)
+
+
+def loss_near(out, batch, min_depth_m: float) -> torch.Tensor:
+    """Axial pairs: BCE of Dec_2DK's near-logit (the pair's first point is the nearer one) against the
+    labels: the first point is matched to the labelled member it lies nearer (in 2D, over the pair),
+    whose camera depth says near or far. Pairs with a member unlabelled, or depths within min_depth_m
+    (no near/far to see), are left out. 0 without near-logits."""
+    if "pair_near" not in out:
+        return out["kp2d"].new_zeros(())
+    kp, gt, vis = out["kp2d"].detach(), batch["kp2d"].to(out["kp2d"].dtype), batch["vis"]
+    z = depth(batch["keypoints_3d"].to(kp.dtype), batch["C"].to(kp.dtype))
+    losses, weights = [], []
+    for k, (i, j) in enumerate(FLIP_PAIRS):
+        same = ((kp[:, i] - gt[:, i]) ** 2).sum(-1) + ((kp[:, j] - gt[:, j]) ** 2).sum(-1)
+        swap = ((kp[:, i] - gt[:, j]) ** 2).sum(-1) + ((kp[:, j] - gt[:, i]) ** 2).sum(-1)
+        first = torch.where(same <= swap, z[:, i], z[:, j])  # depth of the member the first point is
+        other = torch.where(same <= swap, z[:, j], z[:, i])
+        label = (first < other).to(kp.dtype)
+        w = ((vis[:, i] > 0) & (vis[:, j] > 0) & ((first - other).abs() > min_depth_m)).to(kp.dtype)
+        bce = F.binary_cross_entropy_with_logits(out["pair_near"][:, k], label, reduction="none")
+        losses.append(bce * w)
+        weights.append(w)
+    return torch.stack(losses).sum() / torch.stack(weights).sum().clamp_min(1)
 
 
 def loss_aux(out, batch) -> torch.Tensor:
@@ -248,6 +296,8 @@ def compute_losses(
             terms[name] = loss_aux(out, batch)
         elif name == "heat":
             terms[name] = loss_heat(out, batch, cfg.heat_sigma, pairs, real)
+        elif name == "near":
+            terms[name] = loss_near(out, batch, cfg.near_min_depth_m)
     return terms
 
 

@@ -24,9 +24,10 @@ model:
   keypoint_head: heatmap     # soft-argmax heatmaps on a feature pyramid, 48 x 48 (paper: tokens)
   heatmap_upsample: 2
   heatmap_channels: 32
-  keypoint_pairs: depth      # handles and pedals named (nearer, farther): what occlusion shows
+  keypoint_pairs: axial      # one two-peaked heatmap a pair (handles, pedals) + which point is nearer
   heads_see_keypoints: true  # Dec_R and Dec_ps also read the 22 keypoint numbers
-  fit_articulation: [theta_p, theta_s]   # at inference: the angles that best explain the keypoints
+  fit_articulation: [theta_p]  # at inference: the crank angle that best explains the keypoints
+  fit_pose: true               # then all 8 parameters: MAP of keypoints and the network's pose
 loss:                        # the paper's weights
   beta_R: 1.0
   beta_T: 1.0
@@ -36,6 +37,7 @@ loss:                        # the paper's weights
   beta_2Dcon: 1.0
   beta_aux: 0.2
   beta_heat: 0.1             # heatmap peak at the part (not in the paper)
+  beta_near: 0.1             # which point of a pair is nearer the camera (not in the paper)
   disabled: []
 train:
   epochs: 16                 # 120k samples on a 7,500-frame training split

@@ -261,3 +261,26 @@ def test_heatmap_term_joins_synthetic_batches_when_weighted(batch):
     terms = compute_losses(out, batch, LossConfig(beta_heat=0.1), kmu, DELTA_SCALE)
     assert "heat" in terms and float(terms["heat"]) == pytest.approx(0.0, abs=1e-9)
     assert float(total_loss(terms, LossConfig(beta_heat=0.1))) == pytest.approx(0.0, abs=1e-6)
+
+
+def test_axial_pair_terms(batch):
+    from bike8d.geometry.camera import depth
+    from bike8d.losses import loss_heat, loss_near
+
+    out, kmu = truth(batch)
+    logp = _gaussian_logp(batch["kp2d"], 24, 24, 1.0)
+    for i, j in ((LEFT_HANDLE, 1), (PEDAL_RIGHT, PEDAL_LEFT)):  # one two-peaked density a pair
+        mix = torch.log((logp[:, i].exp() + logp[:, j].exp()) / 2)
+        logp[:, i], logp[:, j] = mix, mix
+    out["heatmap"] = logp
+    assert float(loss_heat(out, batch, 1.0, pairs="axial")) == pytest.approx(0.0, abs=1e-6)
+    assert float(loss_heat(out, batch, 1.0)) > 0.1  # read as named channels it is wrong
+    # near-logits: right with the true depth order, wrong reversed; slots matched in 2D either way
+    z = depth(batch["keypoints_3d"], batch["C"])
+    sign = torch.stack([(z[:, 1] > z[:, 0]), (z[:, PEDAL_LEFT] > z[:, PEDAL_RIGHT])], 1).double() * 2 - 1
+    out["pair_near"] = 20.0 * sign
+    assert float(loss_near(out, batch, 0.0)) < 1e-6
+    assert float(loss_near(dict(out, pair_near=-out["pair_near"]), batch, 0.0)) > 10.0
+    perm = [1, 0, 2, 3, 4, 6, 5, 7, 8, 9, 10]  # the head put the points the other way round: labels follow
+    flipped = dict(out, kp2d=out["kp2d"][:, perm], pair_near=-out["pair_near"])
+    assert float(loss_near(flipped, batch, 0.0)) < 1e-6

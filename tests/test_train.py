@@ -314,21 +314,28 @@ def test_ddp_two_processes(sets, tmp_path):
     assert json.loads((tmp_path / "ddp" / "metrics.json").read_text())["n"] == 6
 
 
-def test_past_the_paper_options_train_evaluate_and_predict(sets, tmp_path):
-    """Heatmap head + heat term + depth-named pairs + test-time fit, end to end on the tiny sets."""
+@pytest.mark.parametrize("pairs", ["depth", "axial"])
+def test_past_the_paper_options_train_evaluate_and_predict(sets, tmp_path, pairs):
+    """Heatmap head + heat/near terms + pair naming + test-time fit, end to end on the tiny sets."""
     synth, real = sets
     model = {
         **TINY_MODEL,
         "keypoint_head": "heatmap",
         "heatmap_upsample": 2,
-        "keypoint_pairs": "depth",
+        "keypoint_pairs": pairs,
         "heads_see_keypoints": True,
         "fit_articulation": ["theta_p", "theta_s"],
         "fit_pose": True,
     }
     path = tmp_path / "past.yaml"
     path.write_text(
-        yaml.safe_dump({"model": model, "train": {**TINY_TRAIN, "epochs": 1}, "loss": {"beta_heat": 0.1}})
+        yaml.safe_dump(
+            {
+                "model": model,
+                "train": {**TINY_TRAIN, "epochs": 1},
+                "loss": {"beta_heat": 0.1, "beta_near": 0.1},
+            }
+        )
     )
     run = tmp_path / "run"
     metrics = train(load_config(path), synth, str(run), real=real)

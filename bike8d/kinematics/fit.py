@@ -77,7 +77,7 @@ def fit_articulation(
     sigma: float = 0.03,
     prior_deg: float | None = None,
     pairs: str = "named",
-    swap_penalty: float = 4.0,
+    swap_penalty: float | torch.Tensor = 4.0,
 ) -> torch.Tensor:
     """Re-estimate articulation angles from 2D keypoints (see the module docstring).
 
@@ -89,7 +89,8 @@ def fit_articulation(
         params: which angles to fit, among "theta_p", "theta_s" (fitted in that order).
         pairs: how kp2d names the handle and pedal pairs: "named" (SPEC left / right), "either" (no
             identity: each candidate is scored under the better assignment of each pair) or "depth"
-            (slot left = the nearer one: scored so, or the other way round for `swap_penalty` more).
+            (slot left = the nearer one: scored so, or the other way round for `swap_penalty` more;
+            a float, or (B, 2) per sample for the handle and pedal pairs, e.g. a confidence).
     Returns (B, 8) the pose with the fitted angles.
     """
     dt = torch.float64
@@ -113,7 +114,10 @@ def fit_articulation(
         cost = ((uv - obs) ** 2).sum(-1) / sigma**2  # (B, G, M)
         if pairs != "named":
             cost = cost.clone()
-            for i, j in FLIP_PAIRS:
+            pen = torch.as_tensor(swap_penalty, dtype=dt)
+            n_pairs = len(FLIP_PAIRS)
+            pen = pen.expand(len(kp2d), n_pairs) if pen.ndim else pen.repeat(len(kp2d), n_pairs)
+            for k, (i, j) in enumerate(FLIP_PAIRS):
                 if i not in moving or j not in moving:
                     continue
                 a, b = moving.index(i), moving.index(j)
@@ -127,7 +131,7 @@ def fit_articulation(
                     i_near = z[..., a] <= z[..., b]
                     same, swap = (
                         torch.where(i_near, same, swap),
-                        torch.where(i_near, swap, same) + swap_penalty,
+                        torch.where(i_near, swap, same) + pen[:, k, None],
                     )
                 cost[..., a], cost[..., b] = torch.minimum(same, swap), 0.0
         cost = cost.sum(-1)  # (B, G)

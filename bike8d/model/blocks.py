@@ -8,7 +8,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from bike8d.kinematics.keypoints import NUM_KEYPOINTS
+from bike8d.kinematics.keypoints import FLIP_PAIRS, NUM_KEYPOINTS
 
 
 class ResBlock(nn.Module):
@@ -134,25 +134,61 @@ class HeatmapKeypointDecoder(nn.Module):
     Returns (B, 11, 2) in normalised crop coordinates (cell centres: within (-1, 1), like tanh).
     """
 
-    def __init__(self, feature_channels: list[int], channels: int, upsample: int = 1):
+    def __init__(
+        self, feature_channels: list[int], channels: int, upsample: int = 1, axial_pairs: bool = False
+    ):
         super().__init__()
+        self.axial_pairs = axial_pairs
         self.top = ResBlock(feature_channels[-1], channels)
         finer = list(reversed(feature_channels[:-1]))[:upsample]  # the maps the path meets, coarse first
         self.lateral = nn.ModuleList(nn.Conv2d(c, channels, 1, bias=False) for c in finer)
         self.up = nn.ModuleList(ResBlock(channels, channels) for _ in range(upsample))
         self.out = nn.Conv2d(channels, NUM_KEYPOINTS, 1)
+        # axial pairs: which of a pair's two points is nearer the camera, from the features at both
+        self.near = (
+            nn.Sequential(nn.Linear(2 * channels, channels), nn.ReLU(inplace=True), nn.Linear(channels, 1))
+            if axial_pairs
+            else None
+        )
 
     @staticmethod
-    def soft_argmax(logits: torch.Tensor) -> torch.Tensor:
-        """(B, K, H, W) logits -> (B, K, 2) expected (x, y) in normalised coordinates of the map."""
-        B, K, H, W = logits.shape
-        p = torch.softmax(logits.flatten(2).float(), -1).view(B, K, H, W)
+    def _grids(p: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        H, W = p.shape[-2:]
         xs = (2 * torch.arange(W, dtype=p.dtype, device=p.device) + 1) / W - 1  # cell centres
         ys = (2 * torch.arange(H, dtype=p.dtype, device=p.device) + 1) / H - 1
+        return xs, ys
+
+    @classmethod
+    def soft_argmax(cls, logits: torch.Tensor) -> torch.Tensor:
+        """(B, K, H, W) logits -> (B, K, 2) expected (x, y) in normalised coordinates of the map."""
+        p = torch.softmax(logits.flatten(2).float(), -1).view_as(logits)
+        xs, ys = cls._grids(p)
         return torch.stack([(p.sum(2) * xs).sum(-1), (p.sum(3) * ys).sum(-1)], -1)
 
-    def forward(self, feats: list[torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor]:
-        """-> (keypoints (B, 11, 2), log-probability heatmaps (B, 11, H, W))."""
+    @classmethod
+    def axial_points(cls, p: torch.Tensor, eps: float = 1e-6) -> torch.Tensor:
+        """Two points from one two-peaked density p (B, H, W): mean +- v, v along the principal axis of
+        its covariance with |v|^2 = lambda_max - lambda_min (the isotropic blur of the peaks cancels).
+        Two points +-v about their midpoint have covariance v v^T, so this is exact for them; the sign
+        is canonical (v_x >= 0: the first point is the right one in the image). -> (B, 2, 2)."""
+        xs, ys = cls._grids(p)
+        px, py = p.sum(1), p.sum(2)  # (B, W), (B, H) marginals
+        mx, my = (px * xs).sum(-1), (py * ys).sum(-1)
+        dx, dy = xs - mx[:, None], ys - my[:, None]  # (B, W), (B, H)
+        sxx, syy = (px * dx**2).sum(-1), (py * dy**2).sum(-1)
+        sxy = (p * dy[:, :, None] * dx[:, None, :]).sum((-1, -2))
+        phi = 0.5 * torch.atan2(2 * sxy, sxx - syy)
+        gap = torch.sqrt((sxx - syy) ** 2 + 4 * sxy**2 + eps**2) - eps  # lambda_max - lambda_min >= 0
+        v = torch.sqrt(gap + eps**2)[:, None] * torch.stack([torch.cos(phi), torch.sin(phi)], -1)
+        m = torch.stack([mx, my], -1)
+        return torch.stack([m + v, m - v], 1)
+
+    def forward(self, feats: list[torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor | None]:
+        """-> (keypoints (B, 11, 2), log-probability heatmaps (B, 11, H, W), near-logits (B, 2) or None).
+
+        axial_pairs: each pair (handles, pedals) is one two-peaked density (the mean of its two
+        channels, both channels then carry it), read by axial_points; near-logits > 0 say the pair's
+        first point is the nearer one."""
         x = self.top(feats[-1])
         finer = list(reversed(feats[:-1]))
         for k, block in enumerate(self.up):
@@ -161,4 +197,17 @@ class HeatmapKeypointDecoder(nn.Module):
                 x = x + self.lateral[k](finer[k])
             x = block(x)
         logits = self.out(x).float()
-        return self.soft_argmax(logits), torch.log_softmax(logits.flatten(2), -1).view_as(logits)
+        logp = torch.log_softmax(logits.flatten(2), -1).view_as(logits)
+        kp = self.soft_argmax(logits)
+        if not self.axial_pairs:
+            return kp, logp, None
+        kp, logp, near = list(kp.unbind(1)), logp.clone(), []
+        for i, j in FLIP_PAIRS:
+            p = (logp[:, i].exp() + logp[:, j].exp()) / 2
+            two = self.axial_points(p)  # (B, 2, 2)
+            kp[i], kp[j] = two[:, 0], two[:, 1]
+            lp = torch.log(p.clamp_min(1e-30))
+            logp[:, i], logp[:, j] = lp, lp
+            f = F.grid_sample(x.float(), two[:, None], mode="bilinear", align_corners=False)  # (B, C, 1, 2)
+            near.append(self.near(torch.cat([f[:, :, 0, 0], f[:, :, 0, 1]], 1))[:, 0])
+        return torch.stack(kp, 1), logp, torch.stack(near, 1)

@@ -36,7 +36,7 @@ from torch import nn
 
 from bike8d.errors import Bike8dError
 from bike8d.kinematics.fit import ARTICULATIONS, assign_pairs, fit_articulation, project_to_crop, refine_pose
-from bike8d.kinematics.keypoints import NUM_KEYPOINTS
+from bike8d.kinematics.keypoints import FLIP_PAIRS, NUM_KEYPOINTS
 from bike8d.kinematics.model import BicycleModel
 from bike8d.kinematics.pose import (
     DOMAIN_CENTRE,
@@ -55,7 +55,7 @@ from bike8d.model.encoders import ENCODERS, Encoder
 
 BOX_INFO_DIM = 4
 KEYPOINT_HEADS = ("tokens", "heatmap")
-KEYPOINT_PAIRS = ("named", "either", "depth")
+KEYPOINT_PAIRS = ("named", "either", "depth", "axial")
 
 
 @dataclass
@@ -202,13 +202,16 @@ class Bike8dNet(nn.Module):
         zt = self.adaptor_t(
             (self.encoder_k if self.shared_encoder else self.encoder_t)(image)
         )  # (B, latent_dim)
-        if heat:
-            kp2d, heatmap = self.dec_2dk(feats_k)  # (B, 11, 2), (B, 11, H, W) log-probabilities
+        near = None
+        if heat:  # (B, 11, 2), (B, 11, H, W) log-probabilities, (B, 2) or None
+            kp2d, heatmap, near = self.dec_2dk(feats_k)
         else:
             kp2d = self.dec_2dk(f_k)  # (B, 11, 2)
         out = {"kp2d": kp2d, "aux": self.dec_aux(zt)}
         if heat:
             out["heatmap"] = heatmap
+        if near is not None:
+            out["pair_near"] = near
         if real:
             return out
         f_t = self.l_t(zt, box_info)  # (B, feature_dim)
@@ -260,7 +263,11 @@ class Bike8dNet(nn.Module):
             raise Bike8dError(
                 f"model.fit_pose_prior: expected {NUM_PARAMS} positive numbers, got {cfg.fit_pose_prior}"
             )
-        args = (out["canonical"], out["pose"], out["kp2d"], K, C, box)
+        kp2d, pairs, penalty = out["kp2d"], cfg.keypoint_pairs, cfg.fit_swap_penalty
+        if pairs == "axial":  # name each pair (nearer, farther) by the near-logits; confidence = penalty
+            kp2d, pairs = order_by_logits(kp2d, out["pair_near"]), "depth"
+            penalty = cfg.fit_swap_penalty * (2 * torch.sigmoid(out["pair_near"].abs()) - 1)
+        args = (out["canonical"], out["pose"], kp2d, K, C, box)
         pose = out["pose"]
         if cfg.fit_articulation:
             pose = fit_articulation(
@@ -268,8 +275,8 @@ class Bike8dNet(nn.Module):
                 params=tuple(cfg.fit_articulation),
                 sigma=cfg.fit_sigma,
                 prior_deg=cfg.fit_prior_deg,
-                pairs=cfg.keypoint_pairs,
-                swap_penalty=cfg.fit_swap_penalty,
+                pairs=pairs,
+                swap_penalty=penalty,
             )
         if cfg.fit_pose:
             pose = refine_pose(
@@ -282,11 +289,20 @@ class Bike8dNet(nn.Module):
             )
         pose = pose.to(out["pose"].dtype)
         bike = self.bicycle(pose, out["canonical"] - self.kappa_mu)
-        kp2d = out["kp2d"]
         if cfg.keypoint_pairs != "named":  # the pose says which pedal and which handle is which
             ref = project_to_crop(bike.canonical, pose, K, C, box).to(kp2d.dtype)
             kp2d = assign_pairs(kp2d, ref)
         return {**out, "pose": pose, "kp2d": kp2d, "keypoints_3d": bike.keypoints_3d, "heading": bike.heading}
+
+
+def order_by_logits(kp2d: torch.Tensor, near: torch.Tensor) -> torch.Tensor:
+    """Put the nearer point of each pair (near-logit > 0: the first is) in the pair's first slot."""
+    out = kp2d.clone()
+    for k, (i, j) in enumerate(FLIP_PAIRS):
+        swap = (near[:, k] < 0)[:, None]
+        out[:, i] = torch.where(swap, kp2d[:, j], kp2d[:, i])
+        out[:, j] = torch.where(swap, kp2d[:, i], kp2d[:, j])
+    return out
 
 
 def build_network(cfg: NetworkConfig, kappa_mu: torch.Tensor | None = None) -> Bike8dNet:
@@ -300,6 +316,8 @@ def build_network(cfg: NetworkConfig, kappa_mu: torch.Tensor | None = None) -> B
         raise Bike8dError(
             f"model.keypoint_pairs: unknown naming {cfg.keypoint_pairs!r}; known: {', '.join(KEYPOINT_PAIRS)}"
         )
+    if cfg.keypoint_pairs == "axial" and cfg.keypoint_head != "heatmap":
+        raise Bike8dError("model.keypoint_pairs: axial needs model.keypoint_head: heatmap")
     if cfg.encoder not in ENCODERS:
         raise Bike8dError(f"model.encoder: unknown encoder {cfg.encoder!r}; known: {', '.join(ENCODERS)}")
     encoder_k = ENCODERS[cfg.encoder](cfg)
@@ -335,7 +353,12 @@ def build_network(cfg: NetworkConfig, kappa_mu: torch.Tensor | None = None) -> B
         l_k,
         l_t,
         dec_2dk=(
-            HeatmapKeypointDecoder(encoder_k.feature_channels, cfg.heatmap_channels, cfg.heatmap_upsample)
+            HeatmapKeypointDecoder(
+                encoder_k.feature_channels,
+                cfg.heatmap_channels,
+                cfg.heatmap_upsample,
+                axial_pairs=cfg.keypoint_pairs == "axial",
+            )
             if cfg.keypoint_head == "heatmap"
             else KeypointDecoder(f, cfg.token_dim, cfg.attn_heads)
         ),

@@ -187,3 +187,30 @@ def test_depth_ordered_pairs_settle_the_half_turn():
     # read as SPEC names, depth-ordered keypoints give wrong angles wherever the right side is farther
     named = fit_articulation(sc["kc"], start, kp, sc["K"], sc["C"], sc["box"], step_deg=1.0)
     assert _wrap(named[:, THETA_P] - sc["pose"][:, THETA_P]).abs().mean() > 20.0
+
+
+def test_per_sample_swap_penalties():
+    sc = _scene(16, seed=10)
+    X = repose(sc["kc"], sc["pose"])
+    z = depth(X, sc["C"])
+    kp = sc["kp"].clone()
+    swap = z[:, PEDAL_LEFT] < z[:, PEDAL_RIGHT]  # depth-ordered pedals...
+    kp[swap, PEDAL_RIGHT], kp[swap, PEDAL_LEFT] = sc["kp"][swap, PEDAL_LEFT], sc["kp"][swap, PEDAL_RIGHT]
+    kp[:8, [PEDAL_RIGHT, PEDAL_LEFT]] = kp[:8, [PEDAL_LEFT, PEDAL_RIGHT]]  # ...wrongly ordered in half
+    pen = torch.zeros(16, 2, dtype=torch.float64)
+    pen[8:] = 100.0  # trusted where the order is right, free where it is wrong
+    fit = fit_articulation(
+        sc["kc"],
+        sc["pose"],
+        kp,
+        sc["K"],
+        sc["C"],
+        sc["box"],
+        params=("theta_p",),
+        step_deg=1.0,
+        pairs="depth",
+        swap_penalty=pen,
+    )
+    err = _wrap(fit[:, THETA_P] - sc["pose"][:, THETA_P]).abs()
+    assert err[8:].max() <= 0.5 + 1e-9
+    assert torch.minimum(err[:8], 180 - err[:8]).median() <= 0.5 + 1e-9  # free: at least the axis is right

@@ -166,6 +166,7 @@ def test_single_angle_head_option():
         {"keypoint_head": "heatmap"},
         {"keypoint_head": "heatmap", "heatmap_upsample": 2},
         {"keypoint_head": "heatmap", "heatmap_upsample": 3},  # past the finest encoder map: plain upsampling
+        {"keypoint_head": "heatmap", "keypoint_pairs": "axial"},
         {"heads_see_keypoints": True},
     ],
 )
@@ -196,6 +197,8 @@ def test_unknown_keypoint_head_or_pair_naming_is_an_error():
         build_network(tiny(keypoint_head="dense"), KMU)
     with pytest.raises(Bike8dError, match="keypoint_pairs"):
         build_network(tiny(keypoint_pairs="mirror"), KMU)
+    with pytest.raises(Bike8dError, match="axial needs"):
+        build_network(tiny(keypoint_pairs="axial"), KMU)
 
 
 def test_fit_is_a_no_op_by_default_and_checks_its_config():
@@ -250,3 +253,31 @@ def test_conv_encoder_features_end_in_the_latent():
     assert [f.shape[1] for f in feats] == enc.feature_channels == [8, 16, 24]
     assert [f.shape[-1] for f in feats] == [16, 8, 4]  # strides 4, 8, 16
     assert torch.equal(feats[-1], enc(x)) and enc.out_size(64) == 4
+
+
+def test_axial_points_read_two_peaks_and_their_axis():
+    from bike8d.model.blocks import HeatmapKeypointDecoder as D
+
+    W = 32
+    xs = (2 * torch.arange(W, dtype=torch.float64) + 1) / W - 1
+    pts = torch.tensor([[[0.3, -0.2], [-0.1, 0.4]], [[0.5, 0.5], [0.5, -0.5]]], dtype=torch.float64)
+    g = torch.exp(-((xs[None, None, :, None] - pts[..., 1, None, None]) ** 2
+                    + (xs[None, None, None, :] - pts[..., 0, None, None]) ** 2) / (2 * 0.05**2))
+    g = g / g.sum((-1, -2), keepdim=True)
+    p = g.mean(1)  # (2, H, W): two equal peaks each
+    two = D.axial_points(p)
+    for b in range(2):
+        got = {tuple(round(v, 2) for v in q) for q in two[b].tolist()}
+        want = {tuple(round(v, 2) for v in q) for q in pts[b].tolist()}
+        assert got == want, (got, want)
+    assert (two[:, 0, 0] >= two[:, 1, 0]).all()  # canonical sign: the first point is to the right
+
+
+def test_order_by_logits_puts_the_nearer_point_first():
+    from bike8d.model.network import order_by_logits
+
+    kp = torch.arange(2 * 11 * 2, dtype=torch.float32).view(2, 11, 2)
+    near = torch.tensor([[1.0, -1.0], [-2.0, 3.0]])  # sample 0: pedals swapped; sample 1: handles swapped
+    out = order_by_logits(kp, near)
+    assert torch.equal(out[0], kp[0][[0, 1, 2, 3, 4, 6, 5, 7, 8, 9, 10]])
+    assert torch.equal(out[1], kp[1][[1, 0, 2, 3, 4, 5, 6, 7, 8, 9, 10]])
