@@ -169,6 +169,9 @@ def build_parser() -> argparse.ArgumentParser:
         help="re-fit to the 2D keypoints: theta_p,theta_s (grid search) and/or pose (all 8, Gauss-Newton), "
         "or none (default: the checkpoint's model.fit_*)",
     )
+    s.add_argument(
+        "--set", action="append", default=[], metavar="KEY=VALUE", help="override a model.fit_* field"
+    )
     s.set_defaults(fn=_evaluate)
 
     s = sub.add_parser("eval", help="score predictions.json against annotations.json (SPEC §7)")

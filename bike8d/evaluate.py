@@ -95,14 +95,40 @@ def ground_truth(root: str) -> dict:
         raise Bike8dError(f"{path}: cannot be read ({e})") from None
 
 
+def inference_overrides(model_cfg, items: list[str]):
+    """--set model.fit_*=VALUE on a loaded model's config: only the test-time fit's fields, which do not
+    touch the weights. -> the new config."""
+    import yaml
+
+    from bike8d.model.config import set_path
+
+    for item in items:
+        key, eq, value = item.partition("=")
+        key = key.strip()
+        if not eq or not key.startswith("model.fit_"):
+            raise Bike8dError(
+                f"--set {item!r}: evaluate takes only model.fit_* fields (KEY=VALUE), "
+                "e.g. model.fit_pose_prior=[30,15,0.5,15,1.5,0.05,0.04,0.5]"
+            )
+        model_cfg = set_path(model_cfg, key[len("model.") :], yaml.safe_load(value), "--set")
+    return model_cfg
+
+
 def evaluate_checkpoint(
-    checkpoint, data, out, split: str = "val", device: str = "cpu", fit: list[str] | None = None
+    checkpoint,
+    data,
+    out,
+    split: str = "val",
+    device: str = "cpu",
+    fit: list[str] | None = None,
+    overrides: list[str] = (),
 ) -> dict:
     """Predict `split` of dataset `data` with `checkpoint` (file or run folder); write OUT/predictions.json
     and OUT/metrics.json (SPEC §6, §7). `fit`: the angles to re-fit to the 2D keypoints (overrides the
     checkpoint's model.fit_articulation, and "pose" its model.fit_pose; [] for the network's own).
     Returns the metrics."""
     model, meta = load_model(checkpoint, device)
+    model.cfg = inference_overrides(model.cfg, list(overrides))
     if fit is not None:
         model.cfg = dataclasses.replace(
             model.cfg, fit_articulation=[a for a in fit if a != "pose"], fit_pose="pose" in fit
@@ -136,7 +162,9 @@ def parse_fit(text: str | None) -> list[str] | None:
 
 
 def evaluate_from_cli(args) -> None:
-    m = evaluate_checkpoint(args.checkpoint, args.data, args.out, split=args.split, fit=parse_fit(args.fit))
+    m = evaluate_checkpoint(
+        args.checkpoint, args.data, args.out, split=args.split, fit=parse_fit(args.fit), overrides=args.set
+    )
     mae = m.get("mae", {})
     print(f"n={m.get('n')} " + " ".join(f"{k}={v:.3g}" for k, v in mae.items() if isinstance(v, float)))
     print(f"wrote {Path(args.out) / 'predictions.json'} and {Path(args.out) / 'metrics.json'}")

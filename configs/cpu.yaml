@@ -28,6 +28,7 @@ model:
   heads_see_keypoints: true  # Dec_R and Dec_ps also read the 22 keypoint numbers
   fit_articulation: [theta_p]  # at inference: the crank angle that best explains the keypoints
   fit_pose: true               # then all 8 parameters: MAP of keypoints and the network's pose
+  fit_pose_prior: [30, 15, 0.5, 15, 1.5, 0.05, 0.04, 0.5]  # theta_x held: keypoints barely see it
 loss:                        # the paper's weights
   beta_R: 1.0
   beta_T: 1.0

@@ -358,3 +358,19 @@ def test_evaluate_fit_flag_parsing():
 
     assert parse_fit(None) is None and parse_fit("none") == [] and parse_fit("NONE") == []
     assert parse_fit("theta_p, theta_s,pose") == ["theta_p", "theta_s", "pose"]
+
+
+def test_evaluate_overrides_only_fit_fields(full_run, sets, tmp_path):
+    from bike8d.evaluate import inference_overrides
+    from bike8d.model.network import NetworkConfig
+
+    cfg = inference_overrides(NetworkConfig(), ["model.fit_pose=true", "model.fit_sigma=0.05"])
+    assert cfg.fit_pose is True and cfg.fit_sigma == 0.05
+    with pytest.raises(Bike8dError, match="only model.fit_"):
+        inference_overrides(NetworkConfig(), ["model.crop_size=64"])
+    with pytest.raises(Bike8dError, match="fit_nonsense"):
+        inference_overrides(NetworkConfig(), ["model.fit_nonsense=1"])
+    synth, _ = sets
+    run, _, _ = full_run
+    m = evaluate_checkpoint(run, synth, tmp_path / "ev", overrides=["model.fit_articulation=[theta_p]"])
+    assert m["n"] == 6
