@@ -7,6 +7,12 @@ eight parameters, by finite differences of the SPEC projection. "moves" = |d key
 (22 coordinates); "unique" = what is left of it once the other seven parameters are refitted to explain
 it (least squares): the part of a change no other parameter can imitate. A parameter whose unique part
 is small next to the keypoints' error cannot be read from them. Per degree / per 0.1 m.
+
+"floor at s px": the mean absolute error the best estimator from the keypoints alone could reach if each
+keypoint coordinate had Gaussian noise of s px: sqrt(2 / pi) x the posterior standard deviation of the
+linearised problem (the canonical keypoints known exactly), with the SPEC domains as Gaussian priors of
+the same standard deviation (uniform:
+width / sqrt(12)); the trivial predictor's MAE is width / 4.
 """
 
 from __future__ import annotations
@@ -20,7 +26,7 @@ import numpy as np
 from bike8d.geometry.camera import project
 from bike8d.geometry.crop import crop_points
 from bike8d.kinematics.articulation import repose
-from bike8d.kinematics.pose import PARAMS, THETA_Y, TRANSLATION
+from bike8d.kinematics.pose import DOMAIN_HIGH, DOMAIN_LOW, PARAMS, THETA_Y, TRANSLATION
 
 
 def jacobians(kc, pose, K, C, box) -> np.ndarray:
@@ -56,8 +62,19 @@ def main() -> None:
     yaw = np.deg2rad(pose[:, THETA_Y])
     side, front = np.abs(np.cos(yaw)) > 0.7, np.abs(np.sin(yaw)) > 0.7
     print(f"n = {len(rows)} ({args.split}); keypoint motion on the 512 crop, px per degree / per 0.1 m\n")
-    print("| parameter | moves | unique | unique, side views | unique, front/back views |")
-    print("|---|---|---|---|---|")
+    noise = (2.0, 6.0)
+    width = np.array([DOMAIN_HIGH[i] - DOMAIN_LOW[i] for i in range(len(PARAMS))])
+    unit = np.array([0.1 if i in TRANSLATION else 1.0 for i in range(len(PARAMS))])
+    prior = np.diag((np.sqrt(12) * unit / width) ** 2)  # information of the domain, per unit
+    floors = {}
+    for s in noise:
+        cov = np.linalg.inv(np.einsum("nki,nkj->nij", J, J) / s**2 + prior)  # (N, 8, 8)
+        floors[s] = np.sqrt(2 / np.pi) * np.sqrt(np.diagonal(cov, axis1=1, axis2=2)).mean(0) * unit
+    head = " | ".join(f"floor at {s:g} px" for s in noise)
+    print(
+        f"| parameter | moves | unique | unique, side views | unique, front/back views | {head} | trivial |"
+    )
+    print("|---" * (6 + len(noise)) + "|")
     for i, name in enumerate(PARAMS):
         others = [k for k in range(len(PARAMS)) if k != i]
         res = np.array(
@@ -67,8 +84,10 @@ def main() -> None:
             ]
         )
         moves = np.linalg.norm(J[:, :, i], axis=1).mean()
+        fl = " | ".join(f"{floors[s][i]:.3g}" for s in noise)
         print(
-            f"| {name} | {moves:.2f} | {res.mean():.2f} | {res[side].mean():.2f} | {res[front].mean():.2f} |"
+            f"| {name} | {moves:.2f} | {res.mean():.2f} | {res[side].mean():.2f} | {res[front].mean():.2f} | "
+            f"{fl} | {width[i] / 4:.3g} |"
         )
 
 

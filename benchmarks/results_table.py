@@ -1,9 +1,11 @@
 """Markdown table of a run's SPEC §7 metrics next to the paper's and the trivial predictor's.
 
-    python benchmarks/results_table.py --run runs/cpu --data DATA [--out docs/results.md]
+    python benchmarks/results_table.py --run runs/cpu [--run OTHER ...] [--label NAME ...] --data DATA
+        [--out docs/results.md]
 
-Reads RUN/metrics.json (written by `bike8d train` / `bike8d evaluate`) and RUN/train_summary.json;
-the trivial predictor (every parameter at its domain centre, kappa_mu keypoints) is scored here.
+Reads each RUN/metrics.json (written by `bike8d train` / `bike8d evaluate`; one column each, named by
+--label or the folder) and the first run's train_summary.json; the trivial predictor (every parameter at
+its domain centre, kappa_mu keypoints) is scored here.
 """
 
 from __future__ import annotations
@@ -46,20 +48,29 @@ def fmt(v) -> str:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--run", required=True)
+    ap.add_argument("--run", required=True, action="append", help="a folder with metrics.json (repeatable)")
+    ap.add_argument("--label", action="append", default=[], help="column name of each --run, in order")
     ap.add_argument("--data", required=True)
     ap.add_argument("--out", default=None)
     args = ap.parse_args()
-    run = Path(args.run)
-    m = json.loads((run / "metrics.json").read_text())
-    summary = (
-        json.loads((run / "train_summary.json").read_text()) if (run / "train_summary.json").exists() else {}
-    )
+    runs = [Path(r) for r in args.run]
+    labels = args.label + [r.name for r in runs[len(args.label) :]]
+    ms = [json.loads((r / "metrics.json").read_text()) for r in runs]
+    first = runs[0] / "train_summary.json"
+    summary = json.loads(first.read_text()) if first.exists() else {}
     triv = trivial_metrics(args.data)
-    lines = ["| metric | this run | trivial (domain centres) | paper |", "|---|---|---|---|"]
+    lines = [
+        "| metric | " + " | ".join(labels) + " | trivial (domain centres) | paper |",
+        "|---" * (len(runs) + 3) + "|",
+    ]
     for r in ROWS:
-        lines.append(f"| {r} | {fmt(get(m, r))} | {fmt(get(triv, r))} | {fmt(PAPER.get(r))} |")
-    lines.append(f"| n (val samples) | {m.get('n')} | {triv.get('n')} | 14375 + 4500 |")
+        cells = " | ".join(fmt(get(m, r)) for m in ms)
+        lines.append(f"| {r} | {cells} | {fmt(get(triv, r))} | {fmt(PAPER.get(r))} |")
+    lines.append(
+        "| n (val samples) | "
+        + " | ".join(str(m.get("n")) for m in ms)
+        + f" | {triv.get('n')} | 14375 + 4500 |"
+    )
     if summary:
         sps = summary["samples"] / max(summary["train_seconds"], 1e-9)
         lines.append("")
