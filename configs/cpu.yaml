@@ -20,7 +20,7 @@ model:
   dropout: 0.1
   token_dim: 64
   attn_heads: 4
-  # Past the paper (docs/training.md, "Small parts"): spatial keypoints, pairs named by depth, fit.
+  # Past the paper (docs/training.md, "Small parts"): heatmap keypoints, axial pairs, test-time fit.
   keypoint_head: heatmap     # soft-argmax heatmaps on a feature pyramid, 48 x 48 (paper: tokens)
   heatmap_upsample: 2
   heatmap_channels: 32
@@ -28,7 +28,6 @@ model:
   heads_see_keypoints: true  # Dec_R and Dec_ps also read the 22 keypoint numbers
   fit_articulation: [theta_p]  # at inference: the crank angle that best explains the keypoints
   fit_pose: true               # then all 8 parameters: MAP of keypoints and the network's pose
-  fit_pose_prior: [30, 15, 0.5, 15, 1.5, 0.05, 0.04, 0.5]  # theta_x held: keypoints barely see it
 loss:                        # the paper's weights
   beta_R: 1.0
   beta_T: 1.0
