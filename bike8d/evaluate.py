@@ -66,7 +66,7 @@ def predict(
             batch["crop"].to(memory_format=mf), batch["image"].to(memory_format=mf), batch["box_info"]
         )
         samples = [dataset.samples[int(i)] for i in batch["index"]]
-        fitted = model.fit(out, batch["K"], batch["C"], batch["box"]) if "K" in batch else out
+        fitted = model.fit(out, batch["K"], batch["C"], batch["box"])
         preds += to_predictions(
             fitted, [s.bbox for s in samples], [s.image_id for s in samples], model.cfg.crop_size
         )

@@ -19,8 +19,9 @@ import torch
 import torch.nn.functional as F
 
 from bike8d.errors import Bike8dError
-from bike8d.geometry.camera import depth, project
-from bike8d.geometry.crop import crop_points, normalise_crop
+from bike8d.geometry.camera import depth
+from bike8d.geometry.crop import cell_centres, world_to_crop
+from bike8d.kinematics.fit import pair_swaps, swap_pairs
 from bike8d.kinematics.keypoints import FLIP_PAIRS, FLIP_PERMUTATION
 from bike8d.kinematics.pose import (
     DOMAIN_CENTRE,
@@ -46,7 +47,6 @@ ABLATIONS: dict[str, tuple[str, ...]] = {
     "no_2dk": ("2DK", "2Dcon"),
     "6d": ("ps", "3D", "2DK", "2Dcon", "aux"),
 }
-CROP_REF = 512  # any crop size: normalised crop coordinates do not depend on it
 
 
 @dataclass
@@ -130,26 +130,28 @@ def _masked_l2(a: torch.Tensor, b: torch.Tensor, vis: torch.Tensor, symmetric: b
     m = (vis > 0).to(a.dtype)  # (B, 11)
     e = ((a - b) ** 2).sum(-1) * m  # (B, 11)
     if symmetric:
-        cols = list(e.unbind(1))
-        for i, j in FLIP_PAIRS:
-            same = cols[i] + cols[j]
-            swap = ((a[:, i] - b[:, j]) ** 2).sum(-1) * m[:, j] + ((a[:, j] - b[:, i]) ** 2).sum(-1) * m[:, i]
-            cols[i], cols[j] = torch.minimum(same, swap), torch.zeros_like(same)
-        e = torch.stack(cols, 1)
+        perm = list(FLIP_PERMUTATION)
+        e = _better_reading(e, ((a - b[:, perm]) ** 2).sum(-1) * m[:, perm])
     return e.sum() / (2 * m.sum()).clamp_min(1)
+
+
+def _better_reading(e: torch.Tensor, e_swap: torch.Tensor) -> torch.Tensor:
+    """Per-keypoint costs (B, 11) under the names (e) and with every pair read the other way round
+    (e_swap: slot i against pair member j) -> each pair's better total in its first slot, 0 in its
+    second; the other keypoints as in e."""
+    cols = list(e.unbind(1))
+    for i, j in FLIP_PAIRS:
+        best = torch.minimum(e[:, i] + e[:, j], e_swap[:, i] + e_swap[:, j])
+        cols[i], cols[j] = best, torch.zeros_like(best)
+    return torch.stack(cols, 1)
 
 
 def order_pairs_by_depth(kp: torch.Tensor, vis: torch.Tensor, keypoints_3d: torch.Tensor, C: torch.Tensor):
     """Rename each left/right pair of kp (B, 11, 2) and vis (B, 11) as (nearer, farther) by the camera
     depth of keypoints_3d (B, 11, 3): slot `left` holds the nearer one. -> (kp, vis)."""
     d = depth(keypoints_3d, C)  # (B, 11)
-    kp, vis = kp.clone(), vis.clone()
-    for i, j in FLIP_PAIRS:
-        swap = d[:, j] < d[:, i]
-        ki, kj, vi, vj = kp[:, i].clone(), kp[:, j].clone(), vis[:, i].clone(), vis[:, j].clone()
-        kp[:, i], kp[:, j] = torch.where(swap[:, None], kj, ki), torch.where(swap[:, None], ki, kj)
-        vis[:, i], vis[:, j] = torch.where(swap, vj, vi), torch.where(swap, vi, vj)
-    return kp, vis
+    swap = torch.stack([d[:, j] < d[:, i] for i, j in FLIP_PAIRS], 1)  # (B, 2)
+    return swap_pairs(kp, swap), swap_pairs(vis, swap)
 
 
 def _pair_targets(target, vis, keypoints_3d, batch, pairs: str, real: bool):
@@ -167,16 +169,11 @@ def loss_2DK(out, batch, pairs: str = "named", real: bool = False) -> torch.Tens
     return _masked_l2(out["kp2d"], target, vis, sym)
 
 
-def projected_crop_keypoints(keypoints_3d, batch) -> torch.Tensor:
-    """H_b(Proj(kappa_3D, P)) in normalised crop coordinates, (B, 11, 2); differentiable."""
-    uv = project(keypoints_3d, batch["K"].to(keypoints_3d.dtype), batch["C"].to(keypoints_3d.dtype))
-    return normalise_crop(crop_points(uv, batch["box"].to(keypoints_3d.dtype), CROP_REF), CROP_REF)
-
-
 def loss_2Dcon(out, batch, pairs: str = "named") -> torch.Tensor:
     """Dec_2DK against the projected 3D keypoints; under "depth" naming the projected pairs are ordered
     by the predicted 3D keypoints' depth (the visibility labels travel with the keypoints)."""
-    projected = projected_crop_keypoints(out["keypoints_3d"], batch)
+    X = out["keypoints_3d"]
+    projected = world_to_crop(X, batch["K"].to(X.dtype), batch["C"].to(X.dtype), batch["box"].to(X.dtype))
     target, vis, sym = _pair_targets(projected, batch["vis"], out["keypoints_3d"], batch, pairs, False)
     return _masked_l2(out["kp2d"], target, vis, sym)
 
@@ -193,48 +190,43 @@ def loss_heat(out, batch, sigma: float, pairs: str = "named", real: bool = False
     target, vis, sym = _pair_targets(
         batch["kp2d"].to(logp.dtype), batch["vis"], batch.get("keypoints_3d"), batch, pairs, real
     )
-    xs = (2 * torch.arange(W, dtype=logp.dtype, device=logp.device) + 1) / W - 1
-    ys = (2 * torch.arange(H, dtype=logp.dtype, device=logp.device) + 1) / H - 1
-    s2 = 2 * (sigma * 2 / W) ** 2  # sigma cells in normalised units (2 / W per cell)
-
-    def kl(t: torch.Tensor) -> torch.Tensor:  # targets (B, 11, 2) -> (B, 11)
-        gx = torch.exp(-((xs - t[..., :1]) ** 2) / s2)  # (B, 11, W)
-        gy = torch.exp(-((ys - t[..., 1:]) ** 2) / s2)  # (B, 11, H)
-        g = gy[..., :, None] * gx[..., None, :]
-        g = g / g.sum((-1, -2), keepdim=True).clamp_min(1e-12)
-        return (g * (torch.log(g.clamp_min(1e-12)) - logp)).sum((-1, -2))
-
+    g = _gaussians(target, H, W, sigma)  # (B, 11, H, W)
     m = (vis > 0).to(logp.dtype)
     if pairs == "axial":  # one two-peaked density a pair (both channels carry it): a two-Gaussian target
-        return _heat_axial(logp, target, m, kl, xs, ys, s2)
-    e = kl(target) * m
+        return _heat_axial(logp, g, m)
+    e = _kl(g, logp) * m
     if sym:
         perm = list(FLIP_PERMUTATION)
-        e_swap = kl(target[:, perm]) * m[:, perm]
-        cols = list(e.unbind(1))
-        for i, j in FLIP_PAIRS:
-            same, swap = cols[i] + cols[j], e_swap[:, i] + e_swap[:, j]
-            cols[i], cols[j] = torch.minimum(same, swap), torch.zeros_like(same)
-        e = torch.stack(cols, 1)
+        e = _better_reading(e, _kl(g[:, perm], logp) * m[:, perm])
     return e.sum() / m.sum().clamp_min(1)
 
 
-def _heat_axial(logp, target, m, kl, xs, ys, s2) -> torch.Tensor:
-    """KL for axial pairs: the pair's density against the mean of its members' Gaussians (visible ones)."""
-    e = kl(target) * m  # (B, 11): the singles, and each pair member against its own Gaussian
+def _gaussians(t: torch.Tensor, H: int, W: int, sigma: float) -> torch.Tensor:
+    """Normalised Gaussians of `sigma` cells at t (..., 2) (normalised coordinates) on an H x W grid of
+    cell centres -> (..., H, W)."""
+    xs, ys = cell_centres(W, t.dtype, t.device), cell_centres(H, t.dtype, t.device)
+    s2 = 2 * (sigma * 2 / W) ** 2  # sigma cells in normalised units (2 / W per cell)
+    gx = torch.exp(-((xs - t[..., :1]) ** 2) / s2)  # (..., W)
+    gy = torch.exp(-((ys - t[..., 1:]) ** 2) / s2)  # (..., H)
+    g = gy[..., :, None] * gx[..., None, :]
+    return g / g.sum((-1, -2), keepdim=True).clamp_min(1e-12)
+
+
+def _kl(g: torch.Tensor, logp: torch.Tensor) -> torch.Tensor:
+    """KL(g || p) over the last two dims: (..., H, W) -> (...)."""
+    return (g * (torch.log(g.clamp_min(1e-12)) - logp)).sum((-1, -2))
+
+
+def _heat_axial(logp: torch.Tensor, g: torch.Tensor, m: torch.Tensor) -> torch.Tensor:
+    """KL for axial pairs: the pair's density against the mean of its visible members' Gaussians.
+    logp (B, 11, H, W) (a pair's two channels carry the same density), g its per-keypoint targets."""
+    e = _kl(g, logp) * m  # (B, 11): the singles (pair slots are replaced below)
     cols, mcols = list(e.unbind(1)), list(m.unbind(1))
     for i, j in FLIP_PAIRS:
-        t = torch.stack([target[:, i], target[:, j]], 1)  # (B, 2, 2)
         w = torch.stack([m[:, i], m[:, j]], 1)  # (B, 2)
-        # KL(mixture || p) = sum_g mix (log mix - log p); mixture of the two Gaussians with weights w
-        dy2 = (ys[:, None] - t[..., 1, None, None]) ** 2  # (B, 2, H, 1)
-        dx2 = (xs[None] - t[..., 0, None, None]) ** 2  # (B, 2, 1, W)
-        g = torch.exp(-(dy2 + dx2) / s2)
-        g = g / g.sum((-1, -2), keepdim=True).clamp_min(1e-12)  # (B, 2, H, W)
-        mix = (g * w[..., None, None]).sum(1) / w.sum(1).clamp_min(1)[:, None, None]
+        mix = (g[:, [i, j]] * w[..., None, None]).sum(1) / w.sum(1).clamp_min(1)[:, None, None]
         any_vis = (w.sum(1) > 0).to(logp.dtype)
-        kl_pair = (mix * (torch.log(mix.clamp_min(1e-12)) - logp[:, i])).sum((-1, -2)) * any_vis
-        cols[i], cols[j] = kl_pair, torch.zeros_like(kl_pair)
+        cols[i], cols[j] = _kl(mix, logp[:, i]) * any_vis, torch.zeros_like(any_vis)
         mcols[i], mcols[j] = any_vis, torch.zeros_like(any_vis)
     return torch.stack(cols, 1).sum() / torch.stack(mcols, 1).sum().clamp_min(1)
 
@@ -248,12 +240,10 @@ def loss_near(out, batch, min_depth_m: float) -> torch.Tensor:
         return out["kp2d"].new_zeros(())
     kp, gt, vis = out["kp2d"].detach(), batch["kp2d"].to(out["kp2d"].dtype), batch["vis"]
     z = depth(batch["keypoints_3d"].to(kp.dtype), batch["C"].to(kp.dtype))
+    z = swap_pairs(z, pair_swaps(kp, gt))  # the depth of the member each point is matched to
     losses, weights = [], []
     for k, (i, j) in enumerate(FLIP_PAIRS):
-        same = ((kp[:, i] - gt[:, i]) ** 2).sum(-1) + ((kp[:, j] - gt[:, j]) ** 2).sum(-1)
-        swap = ((kp[:, i] - gt[:, j]) ** 2).sum(-1) + ((kp[:, j] - gt[:, i]) ** 2).sum(-1)
-        first = torch.where(same <= swap, z[:, i], z[:, j])  # depth of the member the first point is
-        other = torch.where(same <= swap, z[:, j], z[:, i])
+        first, other = z[:, i], z[:, j]
         label = (first < other).to(kp.dtype)
         w = ((vis[:, i] > 0) & (vis[:, j] > 0) & ((first - other).abs() > min_depth_m)).to(kp.dtype)
         bce = F.binary_cross_entropy_with_logits(out["pair_near"][:, k], label, reduction="none")

@@ -15,6 +15,7 @@ import numpy as np
 import torch
 
 from bike8d.geometry._backend import check_shape, numpy_compatible
+from bike8d.geometry.camera import project
 
 
 def _box_terms(box: torch.Tensor):
@@ -78,6 +79,18 @@ def normalise_crop(uv_crop: torch.Tensor, size: int = 512) -> torch.Tensor:
 def denormalise_crop(x: torch.Tensor, size: int = 512) -> torch.Tensor:
     """[-1, 1] -> crop pixels."""
     return (x + 1) * size / 2
+
+
+def world_to_crop(X: torch.Tensor, K: torch.Tensor, C: torch.Tensor, box: torch.Tensor, size: int = 512):
+    """World points (..., N, 3) -> H_b(Proj(X)) in normalised crop coordinates (..., N, 2); torch,
+    differentiable, batch dims broadcast (K (..., 3, 3), C (..., 3), box (..., 4)). Normalised
+    coordinates do not depend on `size`."""
+    return normalise_crop(crop_points(project(X, K, C), box, size), size)
+
+
+def cell_centres(n: int, dtype=None, device=None) -> torch.Tensor:
+    """Normalised coordinates of the centres of n equal cells across [-1, 1] (a heatmap's grid)."""
+    return (2 * torch.arange(n, dtype=dtype, device=device) + 1) / n - 1
 
 
 @numpy_compatible

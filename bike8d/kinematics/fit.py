@@ -22,8 +22,8 @@ from __future__ import annotations
 
 import torch
 
-from bike8d.geometry.camera import depth, project
-from bike8d.geometry.crop import crop_points, normalise_crop
+from bike8d.geometry.camera import depth
+from bike8d.geometry.crop import world_to_crop
 from bike8d.kinematics.articulation import repose
 from bike8d.kinematics.keypoints import FIXED, FLIP_PAIRS, PEDALLED, STEERED
 from bike8d.kinematics.pose import (
@@ -60,10 +60,6 @@ def _wrap_deg(d: torch.Tensor) -> torch.Tensor:
     return torch.remainder(d + 180.0, 360.0) - 180.0
 
 
-def _to_crop(kp3d: torch.Tensor, K, C, box, size: int) -> torch.Tensor:
-    return normalise_crop(crop_points(project(kp3d, K, C), box, size), size)
-
-
 def fit_articulation(
     canonical: torch.Tensor,
     pose: torch.Tensor,
@@ -97,7 +93,9 @@ def fit_articulation(
     kc, pose, kp2d = canonical.to(dt), pose.to(dt).clone(), kp2d.to(dt)
     K, C, box = K.to(dt), C.to(dt), box.to(dt)
     fixed = list(FIXED)
-    s, R, t = similarity_2d(_to_crop(repose(kc, pose), K, C, box, crop_size)[:, fixed], kp2d[:, fixed])
+    pen = torch.as_tensor(swap_penalty, dtype=dt)  # (B, pairs): per sample, or one number for all
+    pen = pen.expand(len(kp2d), len(FLIP_PAIRS)) if pen.ndim else pen.repeat(len(kp2d), len(FLIP_PAIRS))
+    s, R, t = similarity_2d(world_to_crop(repose(kc, pose), K, C, box, crop_size)[:, fixed], kp2d[:, fixed])
     for name in params:
         idx, moving = ARTICULATIONS[name]
         lo, half = DOMAIN_CENTRE[idx] - DOMAIN_HALF[idx], DOMAIN_HALF[idx]
@@ -108,15 +106,12 @@ def fit_articulation(
         cand = pose[:, None, :].repeat(1, G, 1)
         cand[..., idx] = grid
         X = repose(kc[:, None], cand)[:, :, list(moving)]  # (B, G, M, 3) world
-        uv = _to_crop(X, K[:, None], C[:, None], box[:, None], crop_size)
+        uv = world_to_crop(X, K[:, None], C[:, None], box[:, None], crop_size)
         uv = s[:, None, None, None] * torch.einsum("bij,bgkj->bgki", R, uv) + t[:, None, None, :]
         obs = kp2d[:, None, list(moving)]  # (B, 1, M, 2)
         cost = ((uv - obs) ** 2).sum(-1) / sigma**2  # (B, G, M)
         if pairs != "named":
             cost = cost.clone()
-            pen = torch.as_tensor(swap_penalty, dtype=dt)
-            n_pairs = len(FLIP_PAIRS)
-            pen = pen.expand(len(kp2d), n_pairs) if pen.ndim else pen.repeat(len(kp2d), n_pairs)
             for k, (i, j) in enumerate(FLIP_PAIRS):
                 if i not in moving or j not in moving:
                     continue
@@ -144,22 +139,36 @@ def fit_articulation(
     return pose
 
 
+def swap_pairs(x: torch.Tensor, swap: torch.Tensor) -> torch.Tensor:
+    """x (B, 11, ...) with the two members of left/right pair k exchanged where swap[:, k] (B, 2 bool)."""
+    out = x.clone()
+    for k, (i, j) in enumerate(FLIP_PAIRS):
+        m = swap[:, k].view(-1, *([1] * (x.dim() - 2)))
+        out[:, i] = torch.where(m, x[:, j], x[:, i])
+        out[:, j] = torch.where(m, x[:, i], x[:, j])
+    return out
+
+
+def pair_swaps(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+    """(B, 2) bool: where reading pair k of a (B, 11, 2) the other way round lies nearer b (squared
+    distance summed over the pair; ties keep the names)."""
+    out = []
+    for i, j in FLIP_PAIRS:
+        same = ((a[:, i] - b[:, i]) ** 2).sum(-1) + ((a[:, j] - b[:, j]) ** 2).sum(-1)
+        swap = ((a[:, i] - b[:, j]) ** 2).sum(-1) + ((a[:, j] - b[:, i]) ** 2).sum(-1)
+        out.append(swap < same)
+    return torch.stack(out, 1)
+
+
 def assign_pairs(kp2d: torch.Tensor, reference: torch.Tensor) -> torch.Tensor:
     """Give identity-free left/right pairs of kp2d (B, 11, 2) the assignment nearer `reference`
     (B, 11, 2, e.g. the projection of a pose): each pair is swapped where that fits better."""
-    out = kp2d.clone()
-    for i, j in FLIP_PAIRS:
-        same = ((kp2d[:, i] - reference[:, i]) ** 2).sum(-1) + ((kp2d[:, j] - reference[:, j]) ** 2).sum(-1)
-        swap = ((kp2d[:, i] - reference[:, j]) ** 2).sum(-1) + ((kp2d[:, j] - reference[:, i]) ** 2).sum(-1)
-        flip = (swap < same)[:, None]
-        out[:, i] = torch.where(flip, kp2d[:, j], kp2d[:, i])
-        out[:, j] = torch.where(flip, kp2d[:, i], kp2d[:, j])
-    return out
+    return swap_pairs(kp2d, pair_swaps(kp2d, reference))
 
 
 def project_to_crop(canonical, pose, K, C, box, crop_size: int = 512) -> torch.Tensor:
     """H_b(Proj(repose(canonical, pose))) in normalised crop coordinates, (B, 11, 2)."""
-    return _to_crop(repose(canonical, pose), K, C, box, crop_size)
+    return world_to_crop(repose(canonical, pose), K, C, box, crop_size)
 
 
 def refine_pose(
@@ -193,12 +202,12 @@ def refine_pose(
     ps = torch.as_tensor(prior_sigma, dtype=dt)
     periodic = torch.tensor([name in PERIODIC for name in PARAM_NAMES])
     if symmetric:
-        kp2d = assign_pairs(kp2d, _to_crop(repose(kc, p0), K, C, box, crop_size))
+        kp2d = assign_pairs(kp2d, world_to_crop(repose(kc, p0), K, C, box, crop_size))
 
     def residuals(
         x: torch.Tensor,
     ) -> tuple[torch.Tensor, torch.Tensor]:  # (..., B, 8) -> (..., B, 22), (..., B, 8)
-        uv = _to_crop(repose(kc, x), K, C, box, crop_size)
+        uv = world_to_crop(repose(kc, x), K, C, box, crop_size)
         d = torch.where(periodic, _wrap_deg(x - p0), x - p0)
         return ((uv - kp2d) / sigma).flatten(-2), d / ps
 

@@ -7,8 +7,6 @@ from dataclasses import dataclass
 import torch
 from torch import nn
 
-from bike8d.geometry.camera import project
-from bike8d.geometry.crop import crop_points
 from bike8d.kinematics.articulation import heading, repose
 
 
@@ -37,9 +35,3 @@ class BicycleModel(nn.Module):
         if delta is not None:
             kc = kc + delta
         return BicycleOutput(canonical=kc, keypoints_3d=repose(kc, pose), heading=heading(kc, pose))
-
-    @staticmethod
-    def to_crop(keypoints_3d: torch.Tensor, K: torch.Tensor, C: torch.Tensor, box: torch.Tensor,
-                size: int) -> torch.Tensor:
-        """World keypoints (B, 11, 3) -> crop pixels (B, 11, 2) via projection and H_b."""
-        return crop_points(project(keypoints_3d, K, C), box, size)

@@ -8,6 +8,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from bike8d.geometry.crop import cell_centres
 from bike8d.kinematics.keypoints import FLIP_PAIRS, NUM_KEYPOINTS
 
 
@@ -154,16 +155,18 @@ class HeatmapKeypointDecoder(nn.Module):
     @staticmethod
     def _grids(p: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         H, W = p.shape[-2:]
-        xs = (2 * torch.arange(W, dtype=p.dtype, device=p.device) + 1) / W - 1  # cell centres
-        ys = (2 * torch.arange(H, dtype=p.dtype, device=p.device) + 1) / H - 1
-        return xs, ys
+        return cell_centres(W, p.dtype, p.device), cell_centres(H, p.dtype, p.device)
+
+    @classmethod
+    def expectation(cls, p: torch.Tensor) -> torch.Tensor:
+        """(B, K, H, W) probabilities -> (B, K, 2) expected (x, y) in normalised coordinates of the map."""
+        xs, ys = cls._grids(p)
+        return torch.stack([(p.sum(2) * xs).sum(-1), (p.sum(3) * ys).sum(-1)], -1)
 
     @classmethod
     def soft_argmax(cls, logits: torch.Tensor) -> torch.Tensor:
         """(B, K, H, W) logits -> (B, K, 2) expected (x, y) in normalised coordinates of the map."""
-        p = torch.softmax(logits.flatten(2).float(), -1).view_as(logits)
-        xs, ys = cls._grids(p)
-        return torch.stack([(p.sum(2) * xs).sum(-1), (p.sum(3) * ys).sum(-1)], -1)
+        return cls.expectation(torch.softmax(logits.flatten(2).float(), -1).view_as(logits))
 
     @classmethod
     def axial_points(cls, p: torch.Tensor, eps: float = 1e-6) -> torch.Tensor:
@@ -198,12 +201,13 @@ class HeatmapKeypointDecoder(nn.Module):
             x = block(x)
         logits = self.out(x).float()
         logp = torch.log_softmax(logits.flatten(2), -1).view_as(logits)
-        kp = self.soft_argmax(logits)
+        probs = logp.exp()
+        kp = self.expectation(probs)
         if not self.axial_pairs:
             return kp, logp, None
         kp, logp, near = list(kp.unbind(1)), logp.clone(), []
         for i, j in FLIP_PAIRS:
-            p = (logp[:, i].exp() + logp[:, j].exp()) / 2
+            p = (probs[:, i] + probs[:, j]) / 2
             two = self.axial_points(p)  # (B, 2, 2)
             kp[i], kp[j] = two[:, 0], two[:, 1]
             lp = torch.log(p.clamp_min(1e-30))

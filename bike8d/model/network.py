@@ -35,8 +35,15 @@ import torch
 from torch import nn
 
 from bike8d.errors import Bike8dError
-from bike8d.kinematics.fit import ARTICULATIONS, assign_pairs, fit_articulation, project_to_crop, refine_pose
-from bike8d.kinematics.keypoints import FLIP_PAIRS, NUM_KEYPOINTS
+from bike8d.kinematics.fit import (
+    ARTICULATIONS,
+    assign_pairs,
+    fit_articulation,
+    project_to_crop,
+    refine_pose,
+    swap_pairs,
+)
+from bike8d.kinematics.keypoints import NUM_KEYPOINTS
 from bike8d.kinematics.model import BicycleModel
 from bike8d.kinematics.pose import (
     DOMAIN_CENTRE,
@@ -250,9 +257,10 @@ class Bike8dNet(nn.Module):
 
 
     def fit(self, out: dict, K: torch.Tensor, C: torch.Tensor, box: torch.Tensor) -> dict:
-        """Test-time articulation fit (model.fit_articulation): the angles that best explain Dec_2DK's
-        keypoints given the rest of the pose; returns a new output dict (pose, keypoints_3d, heading)
-        or `out` itself when nothing is fitted. K (B, 3, 3), C (B, 3): the camera; box (B, 4) COCO."""
+        """Test-time fit to Dec_2DK's keypoints (kinematics.fit): the angles of model.fit_articulation by
+        grid search, then with model.fit_pose all eight parameters; identity-free pairs get their SPEC
+        names from the fitted pose. Returns a new output dict (pose, kp2d, keypoints_3d, heading), or
+        `out` itself when there is nothing to do. K (B, 3, 3), C (B, 3): the camera; box (B, 4) COCO."""
         cfg = self.cfg
         if not cfg.fit_articulation and not cfg.fit_pose and cfg.keypoint_pairs == "named":
             return out
@@ -267,11 +275,15 @@ class Bike8dNet(nn.Module):
         if pairs == "axial":  # name each pair (nearer, farther) by the near-logits; confidence = penalty
             kp2d, pairs = order_by_logits(kp2d, out["pair_near"]), "depth"
             penalty = cfg.fit_swap_penalty * (2 * torch.sigmoid(out["pair_near"].abs()) - 1)
-        args = (out["canonical"], out["pose"], kp2d, K, C, box)
-        pose = out["pose"]
+        canonical, pose = out["canonical"], out["pose"]
         if cfg.fit_articulation:
             pose = fit_articulation(
-                *args,
+                canonical,
+                pose,
+                kp2d,
+                K,
+                C,
+                box,
                 params=tuple(cfg.fit_articulation),
                 sigma=cfg.fit_sigma,
                 prior_deg=cfg.fit_prior_deg,
@@ -280,15 +292,18 @@ class Bike8dNet(nn.Module):
             )
         if cfg.fit_pose:
             pose = refine_pose(
-                *args[:1],
+                canonical,
                 pose,
-                *args[2:],
+                kp2d,
+                K,
+                C,
+                box,
                 cfg.fit_pose_prior,
                 sigma=cfg.fit_sigma,
                 symmetric=cfg.keypoint_pairs != "named",
             )
         pose = pose.to(out["pose"].dtype)
-        bike = self.bicycle(pose, out["canonical"] - self.kappa_mu)
+        bike = self.bicycle(pose, canonical - self.kappa_mu)
         if cfg.keypoint_pairs != "named":  # the pose says which pedal and which handle is which
             ref = project_to_crop(bike.canonical, pose, K, C, box).to(kp2d.dtype)
             kp2d = assign_pairs(kp2d, ref)
@@ -297,12 +312,7 @@ class Bike8dNet(nn.Module):
 
 def order_by_logits(kp2d: torch.Tensor, near: torch.Tensor) -> torch.Tensor:
     """Put the nearer point of each pair (near-logit > 0: the first is) in the pair's first slot."""
-    out = kp2d.clone()
-    for k, (i, j) in enumerate(FLIP_PAIRS):
-        swap = (near[:, k] < 0)[:, None]
-        out[:, i] = torch.where(swap, kp2d[:, j], kp2d[:, i])
-        out[:, j] = torch.where(swap, kp2d[:, i], kp2d[:, j])
-    return out
+    return swap_pairs(kp2d, near < 0)
 
 
 def build_network(cfg: NetworkConfig, kappa_mu: torch.Tensor | None = None) -> Bike8dNet:

@@ -37,6 +37,13 @@ def _scene(n, seed=0, side_view=False):
     return t
 
 
+def _fit(sc, start, kp=None, **kw):
+    """fit_articulation on a scene: its canonical keypoints, camera and boxes; kp defaults to exact."""
+    return fit_articulation(
+        sc["kc"], start, sc["kp"] if kp is None else kp, sc["K"], sc["C"], sc["box"], **kw
+    )
+
+
 def test_similarity_2d_recovers_a_known_transform():
     g = torch.Generator().manual_seed(0)
     src = torch.randn(4, 6, 2, generator=g, dtype=torch.float64)
@@ -53,7 +60,7 @@ def test_exact_keypoints_give_the_true_angles_to_the_grid_step():
     sc = _scene(64)
     start = sc["pose"].clone()
     start[:, [THETA_P, THETA_S]] = 0.0  # the fit must not need them
-    fit = fit_articulation(sc["kc"], start, sc["kp"], sc["K"], sc["C"], sc["box"], step_deg=1.0)
+    fit = _fit(sc, start, step_deg=1.0)
     assert _wrap(fit[:, THETA_P] - sc["pose"][:, THETA_P]).abs().max() <= 0.5 + 1e-9
     assert (fit[:, THETA_S] - sc["pose"][:, THETA_S]).abs().max() <= 0.5 + 1e-9
     others = [i for i in range(8) if i not in (THETA_P, THETA_S)]
@@ -65,13 +72,13 @@ def test_translation_and_depth_errors_are_absorbed_by_the_alignment():
     start = sc["pose"].clone()
     start[:, [THETA_P, THETA_S]] = 0.0
     start[:, T_X : T_Z + 1] += torch.tensor([0.3, -0.2, 0.8], dtype=torch.float64)  # a wrong T
-    fit = fit_articulation(sc["kc"], start, sc["kp"], sc["K"], sc["C"], sc["box"], step_deg=1.0)
+    fit = _fit(sc, start, step_deg=1.0)
     err_p = _wrap(fit[:, THETA_P] - sc["pose"][:, THETA_P]).abs()
     assert err_p.median() <= 2.0 and err_p.mean() < 5.0  # a wrong T also changes the viewing ray
     assert (fit[:, THETA_S] - sc["pose"][:, THETA_S]).abs().median() <= 3.0
     # while fitting without the alignment's help, a far worse start would mislead it: the yaw matters
     start[:, THETA_Y] += 150.0
-    worse = fit_articulation(sc["kc"], start, sc["kp"], sc["K"], sc["C"], sc["box"], step_deg=1.0)
+    worse = _fit(sc, start, step_deg=1.0)
     assert _wrap(worse[:, THETA_P] - sc["pose"][:, THETA_P]).abs().mean() > 5 * err_p.mean()
 
 
@@ -79,9 +86,7 @@ def test_swapped_pedals_give_the_half_turn():
     sc = _scene(32, seed=2, side_view=True)
     kp = sc["kp"].clone()
     kp[:, [PEDAL_RIGHT, PEDAL_LEFT]] = kp[:, [PEDAL_LEFT, PEDAL_RIGHT]]
-    fit = fit_articulation(
-        sc["kc"], sc["pose"], kp, sc["K"], sc["C"], sc["box"], params=("theta_p",), step_deg=1.0
-    )
+    fit = _fit(sc, sc["pose"], kp, params=("theta_p",), step_deg=1.0)
     # seen from the side the pedals' +-w offset is depth only: swapping them is the half turn, up to
     # the perspective of that offset (near bicycles: a few degrees)
     assert _wrap(fit[:, THETA_P] - sc["pose"][:, THETA_P] - 180.0).abs().max() < 15.0
@@ -90,9 +95,7 @@ def test_swapped_pedals_give_the_half_turn():
 def test_prior_decides_when_keypoints_say_nothing():
     sc = _scene(16, seed=3)
     start = sc["pose"].clone()
-    fit = fit_articulation(
-        sc["kc"], start, torch.zeros_like(sc["kp"]), sc["K"], sc["C"], sc["box"], sigma=1e6, prior_deg=5.0
-    )
+    fit = _fit(sc, start, torch.zeros_like(sc["kp"]), sigma=1e6, prior_deg=5.0)
     assert _wrap(fit[:, THETA_P] - start[:, THETA_P]).abs().max() <= 1.0 + 1e-9  # step 2: nearest cell
     assert (fit[:, THETA_S] - start[:, THETA_S]).abs().max() <= 1.0 + 1e-9
 
@@ -102,7 +105,7 @@ def test_only_the_named_angle_changes(params):
     sc = _scene(8, seed=4)
     start = sc["pose"].clone()
     start[:, [THETA_P, THETA_S]] = 0.0
-    fit = fit_articulation(sc["kc"], start, sc["kp"], sc["K"], sc["C"], sc["box"], params=params)
+    fit = _fit(sc, start, params=params)
     kept = THETA_S if params == ("theta_p",) else THETA_P
     assert torch.equal(fit[:, kept], start[:, kept])
     changed = THETA_P if params == ("theta_p",) else THETA_S
@@ -114,26 +117,12 @@ def test_symmetric_fit_finds_the_angle_whichever_way_the_pedals_are_named():
     kp = sc["kp"].clone()
     kp[::2, [PEDAL_RIGHT, PEDAL_LEFT]] = kp[::2, [PEDAL_LEFT, PEDAL_RIGHT]]  # half of them named wrongly
     start = sc["pose"].clone()
-    fit = fit_articulation(
-        sc["kc"], start, kp, sc["K"], sc["C"], sc["box"], params=("theta_p",), step_deg=1.0, pairs="either"
-    )
+    fit = _fit(sc, start, kp, params=("theta_p",), step_deg=1.0, pairs="either")
     # exact for one of the two assignments: the true angle, or (identity lost) nearly its half turn
     err = _wrap(fit[:, THETA_P] - sc["pose"][:, THETA_P]).abs()
     assert torch.minimum(err, 180.0 - err).median() <= 0.5 + 1e-9
     # a prior around the true angle settles the half turn
-    fit2 = fit_articulation(
-        sc["kc"],
-        start,
-        kp,
-        sc["K"],
-        sc["C"],
-        sc["box"],
-        params=("theta_p",),
-        step_deg=1.0,
-        pairs="either",
-        prior_deg=60.0,
-        sigma=0.03,
-    )
+    fit2 = _fit(sc, start, kp, params=("theta_p",), step_deg=1.0, pairs="either", prior_deg=60.0, sigma=0.03)
     assert _wrap(fit2[:, THETA_P] - sc["pose"][:, THETA_P]).abs().median() <= 1.0
 
 
@@ -181,11 +170,11 @@ def test_depth_ordered_pairs_settle_the_half_turn():
         kp[swap, i], kp[swap, j] = sc["kp"][swap, j], sc["kp"][swap, i]
     start = sc["pose"].clone()
     start[:, [THETA_P, THETA_S]] = 0.0
-    fit = fit_articulation(sc["kc"], start, kp, sc["K"], sc["C"], sc["box"], step_deg=1.0, pairs="depth")
+    fit = _fit(sc, start, kp, step_deg=1.0, pairs="depth")
     assert _wrap(fit[:, THETA_P] - sc["pose"][:, THETA_P]).abs().max() <= 0.5 + 1e-9  # the full circle
     assert (fit[:, THETA_S] - sc["pose"][:, THETA_S]).abs().max() <= 0.5 + 1e-9
     # read as SPEC names, depth-ordered keypoints give wrong angles wherever the right side is farther
-    named = fit_articulation(sc["kc"], start, kp, sc["K"], sc["C"], sc["box"], step_deg=1.0)
+    named = _fit(sc, start, kp, step_deg=1.0)
     assert _wrap(named[:, THETA_P] - sc["pose"][:, THETA_P]).abs().mean() > 20.0
 
 
@@ -199,18 +188,7 @@ def test_per_sample_swap_penalties():
     kp[:8, [PEDAL_RIGHT, PEDAL_LEFT]] = kp[:8, [PEDAL_LEFT, PEDAL_RIGHT]]  # ...wrongly ordered in half
     pen = torch.zeros(16, 2, dtype=torch.float64)
     pen[8:] = 100.0  # trusted where the order is right, free where it is wrong
-    fit = fit_articulation(
-        sc["kc"],
-        sc["pose"],
-        kp,
-        sc["K"],
-        sc["C"],
-        sc["box"],
-        params=("theta_p",),
-        step_deg=1.0,
-        pairs="depth",
-        swap_penalty=pen,
-    )
+    fit = _fit(sc, sc["pose"], kp, params=("theta_p",), step_deg=1.0, pairs="depth", swap_penalty=pen)
     err = _wrap(fit[:, THETA_P] - sc["pose"][:, THETA_P]).abs()
     assert err[8:].max() <= 0.5 + 1e-9
     assert torch.minimum(err[:8], 180 - err[:8]).median() <= 0.5 + 1e-9  # free: at least the axis is right
