@@ -14,7 +14,7 @@ import sys
 from bike8d.errors import Bike8dError
 
 
-# --- issue 2: bicycles, riders, keypoints, viewer --------------------------------------------------
+# --- bicycles, riders, keypoints, viewer --------------------------------------------------------
 def _bikes(args):
     from bike8d.assets.catalogue import format_catalogue
 
@@ -42,7 +42,7 @@ def _show(args):
     print(f"wrote {path}")
 
 
-# --- issue 3: synthetic data ----------------------------------------------------------------------
+# --- synthetic data ----------------------------------------------------------------------------
 def _synth(args):
     from bike8d.data.synth import SynthConfig, synthesize
 
@@ -56,7 +56,34 @@ def _preview(args):
     print(f"wrote {preview(args.data, args.out, num=args.num, seed=args.seed)}")
 
 
-# --- issue 4: training and evaluation of the network ----------------------------------------------
+# --- training and evaluation of the network ----------------------------------------------------
+def _predict(args):
+    from bike8d.photos.boxes import parse_box
+    from bike8d.photos.images import parse_intrinsics
+    from bike8d.photos.run import PredictOptions, predict_photos
+
+    if args.intrinsics and args.fov is not None:
+        raise Bike8dError("give the camera one way: --intrinsics or --fov")
+    opts = PredictOptions(
+        boxes=[parse_box(b) for b in args.box],
+        detections=args.detections,
+        detector=args.detector,
+        detector_layout=args.detector_layout,
+        min_score=args.min_score,
+        model=args.model,
+        K=parse_intrinsics(args.intrinsics) if args.intrinsics else None,
+        fov=args.fov,
+        box_kind=args.box_kind,
+        vis=not args.no_vis,
+        batch_size=args.batch_size,
+    )
+    summary = predict_photos(args.paths, args.out, opts)
+    n = sum(im["boxes"] for im in summary["images"])
+    print(f"predicted {n} bicycle(s) in {len(summary['images'])} photo(s): {args.out}/predictions.json")
+    for path in summary["pictures"]:
+        print(f"wrote {path}")
+
+
 def _train(args):
     from bike8d.train import train_from_cli
 
@@ -69,7 +96,7 @@ def _evaluate(args):
     evaluate_from_cli(args)
 
 
-# --- issue 5: metrics, baseline, reports ----------------------------------------------------------
+# --- metrics, baseline, reports ----------------------------------------------------------------
 def _eval(args):
     from bike8d.metrics.evaluate_files import evaluate_files
 
@@ -148,6 +175,29 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--num", type=int, default=16)
     s.add_argument("--seed", type=int, default=0)
     s.set_defaults(fn=_preview)
+
+    s = sub.add_parser("predict", help="photos in, 8D pose out: predictions.json and one picture a photo")
+    s.add_argument("paths", nargs="+", metavar="PATH", help="photos or folders of photos")
+    s.add_argument("--out", required=True, help="output folder")
+    s.add_argument("--box", action="append", default=[], metavar="X,Y,W,H",
+                   help="a bicycle's box in pixels (repeatable; a single photo only)")
+    s.add_argument("--detections", default=None, metavar="FILE",
+                   help="boxes: a COCO results list [{file_name, bbox, score?, category_id?}] (names "
+                   "relative to the photo folder) or a COCO dataset annotations.json")
+    s.add_argument("--detector", default=None, metavar="MODEL.onnx",
+                   help="boxes from a COCO-class ONNX detector (YOLOv8, YOLOX, NMS layouts: docs/predict.md)")
+    s.add_argument("--detector-layout", default="auto", choices=["auto", "yolov8", "yolox", "nms"])
+    s.add_argument("--min-score", type=float, default=0.3, help="detector / detections score threshold")
+    s.add_argument("--model", default=None, metavar="CKPT_OR_RUN",
+                   help="checkpoint file or run folder (default: the model shipped with bike8d)")
+    s.add_argument("--intrinsics", default=None, metavar="FX,FY,CX,CY", help="camera intrinsics, pixels")
+    s.add_argument("--fov", type=float, default=None, metavar="DEG", help="horizontal field of view")
+    s.add_argument("--box-kind", choices=["bicycle", "cyclist"], default="cyclist",
+                   help="what the boxes cover: the bicycle alone, or bicycle and rider (the default model's "
+                   "training boxes; a detector's bicycles are merged with the person riding them)")
+    s.add_argument("--batch-size", type=int, default=16, help="boxes a forward pass")
+    s.add_argument("--no-vis", action="store_true", help="no pictures, predictions only")
+    s.set_defaults(fn=_predict)
 
     s = sub.add_parser("train", help="train the 8D network")
     s.add_argument("--config", required=True, help="YAML config (configs/cpu.yaml, configs/paper.yaml)")

@@ -17,9 +17,10 @@ import torch
 from bike8d.errors import Bike8dError
 from bike8d.geometry.camera import DEFAULT_C, Camera
 from bike8d.geometry.crop import box_info, denormalise_crop, uncrop_points, warp_crop
-from bike8d.kinematics.articulation import heading, repose
-from bike8d.kinematics.pose import TRANSLATION, pose_to_dict
-from bike8d.model.checkpoint import load_model
+from bike8d.geometry.rotation import euler_xyz_to_matrix
+from bike8d.kinematics.articulation import heading, heading_deg, repose
+from bike8d.kinematics.pose import ROTATION, TRANSLATION, pose_to_dict
+from bike8d.model.checkpoint import default_weights, load_model
 
 log = logging.getLogger(__name__)
 cv2.setNumThreads(1)  # OpenCV's spinning thread pool slows torch down badly on few cores (see data/loader.py)
@@ -75,63 +76,117 @@ def to_predictions(out: dict, boxes: np.ndarray, image_ids, crop_size: int) -> l
     ]
 
 
+def pose_camera(pose8d: dict, C: np.ndarray, R_c: np.ndarray | None = None) -> dict:
+    """SPEC §6 `pose_camera`: the body's rotation and the ground keypoint in camera coordinates,
+    `R_c R` and `R_c (T - C)` (R_c: world -> camera, identity for the SPEC camera)."""
+    R_c = np.eye(3) if R_c is None else np.asarray(R_c, float)
+    pose = np.array(list(pose8d.values()))
+    R = euler_xyz_to_matrix(pose[list(ROTATION)])
+    T = pose[list(TRANSLATION)]
+    return {"R": (R_c @ R).tolist(), "t": (R_c @ (T - C)).tolist()}
+
+
+def _check_image(image) -> np.ndarray:
+    image = np.asarray(image)
+    if image.ndim != 3 or image.shape[2] != 3 or image.dtype != np.uint8 or 0 in image.shape:
+        raise Bike8dError(f"image: expected (H, W, 3) uint8 RGB, got {image.shape} {image.dtype}")
+    return image
+
+
+def _check_boxes(boxes) -> np.ndarray:
+    boxes = np.asarray(boxes, float).reshape(-1, 4)
+    if not np.isfinite(boxes).all() or (boxes[:, 2:] <= 0).any():
+        raise Bike8dError(f"boxes: every box needs finite x, y and w, h > 0, got {boxes.tolist()}")
+    return boxes
+
+
 class Predictor:
     """A trained network on the CPU (or `device`) for images and boxes from any 2D detector."""
 
-    def __init__(self, model, meta: dict | None = None, device: str | torch.device = "cpu"):
+    def __init__(self, model, meta: dict | None = None, device: str | torch.device = "cpu",
+                 batch_size: int = 16):
         self.model = model.to(device).eval()
         self.meta = meta or {}
         self.device = torch.device(device)
+        self.batch_size = batch_size
 
     @classmethod
-    def from_checkpoint(cls, path, device: str | torch.device = "cpu") -> Predictor:
+    def from_checkpoint(cls, path, device: str | torch.device = "cpu", **kw) -> Predictor:
+        """A checkpoint file or run folder (`bike8d train --out RUN`)."""
         model, meta = load_model(path, device)
-        return cls(model, meta, device)
+        return cls(model, meta, device, **kw)
 
-    @torch.inference_mode()
+    @classmethod
+    def from_pretrained(cls, device: str | torch.device = "cpu", **kw) -> Predictor:
+        """The default model shipped inside the package (bike8d/weights/, provenance beside it)."""
+        path = default_weights()
+        if not path.is_file():
+            raise Bike8dError(f"the shipped model {path} is missing (a broken install?): reinstall bike8d "
+                              "or pass a checkpoint (--model / Predictor.from_checkpoint)")
+        return cls.from_checkpoint(path, device, **kw)
+
     def predict(self, image: np.ndarray, boxes, K=None, image_id: int = 0) -> list[dict]:
         """Args:
             image: (H, W, 3) uint8 RGB.
             boxes: (N, 4) COCO [x, y, w, h] pixels.
             K: (3, 3) intrinsics of the image; None: the SPEC default camera scaled to the image size.
-        Returns N SPEC §6 dicts (pose8d degrees/metres, keypoints_3d world, keypoints_2d image px, heading).
+        Returns N SPEC §6 dicts (pose8d degrees/metres, keypoints_3d world, keypoints_2d image px,
+        heading, heading_deg, pose_camera).
         """
-        image = np.asarray(image)
-        if image.ndim != 3 or image.shape[2] != 3 or image.dtype != np.uint8:
-            raise Bike8dError(f"image: expected (H, W, 3) uint8 RGB, got {image.shape} {image.dtype}")
-        boxes = np.asarray(boxes, float).reshape(-1, 4)
-        if (boxes[:, 2:] <= 0).any():
-            raise Bike8dError(f"boxes: every box needs w, h > 0, got {boxes.tolist()}")
-        if not len(boxes):
-            return []
-        H, W = image.shape[:2]
-        K_train = Camera.default(W, H).K
-        if K is None:
-            log.info("no intrinsics K given: using the SPEC default camera scaled to %dx%d", W, H)
-            K = K_train
-        K = np.asarray(K, float)
-        if K.shape != (3, 3):
-            raise Bike8dError(f"K: expected shape (3, 3), got {K.shape}")
+        return self.predict_many([(image, boxes, K, image_id)])[0]
+
+    def predict_many(self, items) -> list[list[dict]]:
+        """[(image, boxes, K or None, image_id), ...] -> one list of dicts per item; the boxes of all
+        items go through the network `batch_size` at a time (one forward a batch)."""
         cfg = self.model.cfg
-        x = {
-            k: v.to(self.device)
-            for k, v in prepare_inputs(image, boxes, cfg.crop_size, cfg.image_size).items()
-        }
+        parts, meta = [], []  # per item: inputs; (item index, box, K_train, K)
+        for n, (image, boxes, K, image_id) in enumerate(items):
+            image, boxes = _check_image(image), _check_boxes(boxes)
+            if not len(boxes):
+                continue
+            H, W = image.shape[:2]
+            K_train = Camera.default(W, H).K
+            if K is None:
+                log.info("no intrinsics K given: using the SPEC default camera scaled to %dx%d", W, H)
+                K = K_train
+            K = np.asarray(K, float)
+            if K.shape != (3, 3) or not np.isfinite(K).all():
+                raise Bike8dError(f"K: expected a finite (3, 3) matrix, got {K.tolist()}")
+            parts.append(prepare_inputs(image, boxes, cfg.crop_size, cfg.image_size))
+            meta += [(n, b, K_train, K, image_id) for b in boxes]
+        results: list[list[dict]] = [[] for _ in items]
+        if not meta:
+            return results
+        x = {k: torch.cat([p[k] for p in parts]) for k in parts[0]}
+        for s in range(0, len(meta), self.batch_size):
+            rows = meta[s : s + self.batch_size]
+            batch = {k: v[s : s + len(rows)] for k, v in x.items()}
+            for row, pred in zip(rows, self._forward(batch, rows)):
+                results[row[0]].append(pred)
+        return results
+
+    @torch.inference_mode()
+    def _forward(self, x: dict, rows) -> list[dict]:
+        boxes = np.array([r[1] for r in rows])
+        K_train = torch.as_tensor(np.array([r[2] for r in rows]), dtype=torch.float32)
+        x = {k: v.to(self.device) for k, v in x.items()}
         out = self.model(x["crop"], x["image"], x["box_info"])
-        n = len(boxes)
         out = self.model.fit(
             out,
-            torch.as_tensor(K_train, dtype=torch.float32).expand(n, 3, 3),
-            torch.as_tensor(DEFAULT_C, dtype=torch.float32).expand(n, 3),
-            torch.as_tensor(boxes, dtype=torch.float32),
+            K_train.to(self.device),
+            torch.as_tensor(DEFAULT_C, dtype=torch.float32).expand(len(rows), 3).to(self.device),
+            torch.as_tensor(boxes, dtype=torch.float32).to(self.device),
         )
-        preds = to_predictions(out, boxes, [image_id] * len(boxes), cfg.crop_size)
-        if not np.allclose(K, K_train):
-            kc = out["canonical"].double().cpu().numpy()
-            for p, k in zip(preds, kc):
+        preds = to_predictions(out, boxes, [r[4] for r in rows], self.model.cfg.crop_size)
+        kc = out["canonical"].double().cpu().numpy()
+        for p, k, (_, _, Kt, K, _) in zip(preds, kc, rows):
+            if not np.allclose(K, Kt):
                 pose = np.array(list(p["pose8d"].values()))
-                pose[list(TRANSLATION)] = retarget_translation(pose[None, list(TRANSLATION)], K_train, K)[0]
+                pose[list(TRANSLATION)] = retarget_translation(pose[None, list(TRANSLATION)], Kt, K)[0]
                 p["pose8d"] = pose_to_dict(pose)
                 p["keypoints_3d"] = np.asarray(repose(k, pose)).tolist()
                 p["heading"] = np.asarray(heading(k, pose)).tolist()
+            p["keypoints_3d_canonical"] = k.tolist()
+            p["heading_deg"] = float(heading_deg(np.asarray(p["heading"])))
+            p["pose_camera"] = pose_camera(p["pose8d"], DEFAULT_C)
         return preds

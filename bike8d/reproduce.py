@@ -15,6 +15,8 @@ from __future__ import annotations
 import json
 import logging
 import os
+import subprocess
+import sys
 import time
 from dataclasses import dataclass
 
@@ -53,12 +55,13 @@ def config_path(name: str) -> str:
 
 
 def _run(argv: list[str]) -> None:
-    """Run one `bike8d` subcommand in this process; errors propagate."""
-    from bike8d.cli import build_parser
-
+    """Run one `bike8d` subcommand as its own process (the command line is the interface between the
+    stages, and each stage's memory is returned when it ends); a failure raises Bike8dError."""
     log.info("bike8d %s", " ".join(argv))
-    args = build_parser().parse_args(argv)
-    args.fn(args)
+    rc = subprocess.call([sys.executable, "-m", "bike8d.cli", *argv])
+    if rc:
+        raise Bike8dError(f"stage `bike8d {argv[0]}` failed (exit {rc}); fix it and run reproduce again "
+                          "(finished stages are kept)")
 
 
 class Stages:

@@ -3,21 +3,24 @@
     DIR/annotations.json   {"images": [...], "annotations": [...], "categories": [bicycle]}
     DIR/<file_name>        the images it names (synthetic: RGBA PNG)
 
-`load_dataset` validates every field it uses and raises Bike8dError naming the file and the field
-(`annotations.json: annotations[3].keypoints: expected 33 numbers, got 30`).
+`parse_coco` is the one reader of that format: it checks every field and raises Bike8dError naming
+the source, the entry and the field (`annotations.json: annotations[3] (id 4).keypoints: expected
+shape (33,), got (30,)`). `load_dataset` (training), `metrics.inputs.parse_ground_truth` (evaluation)
+and `read_coco_boxes` (detections given as a dataset) are built on it.
 """
 
 from __future__ import annotations
 
 import json
+import math
 import os
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
 from bike8d import atomic
 from bike8d.errors import Bike8dError
-from bike8d.geometry.camera import Camera
+from bike8d.geometry.camera import DEFAULT_C, Camera
 from bike8d.kinematics.keypoints import NAMES, NUM_KEYPOINTS, SKELETON
 from bike8d.kinematics.pose import pose_from_dict
 
@@ -30,6 +33,27 @@ CATEGORY = {
     "skeleton": [[a + 1, b + 1] for a, b in SKELETON],  # COCO: 1-based
 }
 SPLITS = ("train", "val")
+VISIBILITY = (0, 1, 2)  # SPEC §5: outside / not labelled, occluded, visible
+SYNTHETIC_FIELDS = ("pose8d", "keypoints_3d", "keypoints_3d_canonical", "box3d_canonical")  # synthetic data
+ROTATION_TOL = 1e-3  # camera.R: |R R^T - I| and |det R - 1| below this
+
+
+def _identity() -> np.ndarray:
+    return np.eye(3)
+
+
+@dataclass
+class Image:
+    """One `images[i]` entry, checked; the camera is the SPEC default scaled to the size when absent."""
+
+    id: int
+    file_name: str  # as written in the file
+    width: int
+    height: int
+    K: np.ndarray  # (3, 3)
+    C: np.ndarray  # (3,) camera centre, world
+    R: np.ndarray = field(default_factory=_identity)  # (3, 3) world -> camera (SPEC §1)
+    default_camera: bool = False  # True when the image had no "camera"
 
 
 @dataclass
@@ -37,7 +61,7 @@ class Sample:
     """One annotation joined with its image."""
 
     image_id: int
-    file_name: str  # absolute path
+    file_name: str  # absolute path from load_dataset; as written in the file from parse_coco
     width: int
     height: int
     K: np.ndarray  # (3, 3); the SPEC default scaled to the size when the file has none
@@ -52,6 +76,22 @@ class Sample:
     rider_id: str | None = None
     split: str | None = None
     annotation_id: int | None = None
+    R: np.ndarray = field(default_factory=_identity)  # (3, 3) world -> camera (SPEC §1)
+    default_camera: bool = False  # True when the image had no "camera" and the SPEC default was used
+    bbox_bicycle: np.ndarray | None = None  # (4,) the bicycle's own box (SPEC §5), when given
+
+    @property
+    def complete_3d(self) -> bool:
+        """Every synthetic 3D field (SYNTHETIC_FIELDS) is present."""
+        return all(getattr(self, f) is not None for f in SYNTHETIC_FIELDS)
+
+
+@dataclass
+class Coco:
+    """A checked SPEC §5 document: images by id and one Sample per annotation, in file order."""
+
+    images: dict[int, Image]
+    samples: list[Sample]
 
 
 @dataclass
@@ -73,25 +113,165 @@ def write_json_atomic(path, obj) -> None:
     atomic.write_json_atomic(path, obj, separators=(",", ":"))
 
 
-def _array(value, shape: tuple[int, ...], where: str) -> np.ndarray:
+def as_array(value, shape: tuple[int, ...], where: str) -> np.ndarray:
+    """A finite float array of exactly `shape`, else Bike8dError naming `where`."""
     try:
         a = np.asarray(value, dtype=float)
     except (TypeError, ValueError):
-        raise Bike8dError(f"{where}: expected numbers of shape {shape}, got {str(value)[:60]}") from None
-    if a.size != int(np.prod(shape)):
-        raise Bike8dError(f"{where}: expected {int(np.prod(shape))} numbers {shape}, got {a.size}")
-    a = a.reshape(shape)
+        raise Bike8dError(f"{where}: expected numbers of shape {shape}, got {str(value)[:80]}") from None
+    if a.shape != shape:
+        raise Bike8dError(f"{where}: expected shape {shape}, got {a.shape}")
     if not np.all(np.isfinite(a)):
-        raise Bike8dError(f"{where}: contains non-finite values")
+        raise Bike8dError(f"{where}: contains NaN or inf: {np.round(a, 4).tolist()}")
     return a
 
 
-def _field(d: dict, key: str, where: str):
-    if not isinstance(d, dict):
-        raise Bike8dError(f"{where}: expected an object, got {type(d).__name__}")
-    if key not in d:
-        raise Bike8dError(f"{where}.{key}: missing")
-    return d[key]
+def int_id(value, where: str) -> int:
+    """An integer (an integral float is accepted), else Bike8dError naming `where`."""
+    if isinstance(value, bool) or not isinstance(value, int | np.integer | float) \
+            or (isinstance(value, float) and not math.isfinite(value)) or int(value) != value:
+        raise Bike8dError(f"{where}: expected an integer id, got {value!r}")
+    return int(value)
+
+
+def _box(value, where: str) -> np.ndarray:
+    b = as_array(value, (4,), where)
+    if b[2] <= 0 or b[3] <= 0:
+        raise Bike8dError(f"{where}: width and height must be positive, got {b.tolist()}")
+    return b
+
+
+def _box3d(value, where: str) -> dict:
+    if not isinstance(value, dict) or "min" not in value or "max" not in value:
+        raise Bike8dError(f"{where}: expected {{'min': [3], 'max': [3]}}, got {str(value)[:80]}")
+    lo = as_array(value["min"], (3,), f"{where}.min")
+    hi = as_array(value["max"], (3,), f"{where}.max")
+    if not np.all(hi > lo):
+        raise Bike8dError(f"{where}: min {lo.tolist()} must be below max {hi.tolist()} on every axis")
+    return {"min": lo.tolist(), "max": hi.tolist()}
+
+
+def _rotation(value, where: str) -> np.ndarray:
+    R = as_array(value, (3, 3), where)
+    if np.abs(R @ R.T - np.eye(3)).max() > ROTATION_TOL or abs(np.linalg.det(R) - 1.0) > ROTATION_TOL:
+        raise Bike8dError(f"{where}: not a rotation matrix (orthonormal, det +1): {np.round(R, 4).tolist()}")
+    return R
+
+
+def _image(im, where: str) -> Image:
+    if not isinstance(im, dict):
+        raise Bike8dError(f"{where}: expected an object, got {type(im).__name__}")
+    if "id" not in im:
+        raise Bike8dError(f"{where}: missing field 'id'")
+    iid = int_id(im["id"], f"{where}.id")
+    where = f"{where} (id {iid})"
+    w, h = im.get("width"), im.get("height")
+    if not all(isinstance(x, int | float) and not isinstance(x, bool) and math.isfinite(x) and x > 0
+               and int(x) == x for x in (w, h)):
+        raise Bike8dError(f"{where}: 'width' and 'height' must be positive integers, got {w}, {h}")
+    w, h = int(w), int(h)
+    name = im.get("file_name")
+    if not isinstance(name, str) or not name:
+        raise Bike8dError(f"{where}.file_name: expected a file name, got {name!r}")
+    cam = im.get("camera")
+    if cam is None:
+        d = Camera.default(w, h)
+        return Image(id=iid, file_name=name, width=w, height=h, K=d.K, C=d.C, default_camera=True)
+    if not isinstance(cam, dict):
+        raise Bike8dError(f"{where}.camera: expected {{'K': 3x3, 'C': [3], 'R': 3x3 (optional)}}, "
+                          f"got {str(cam)[:80]}")
+    if "K" not in cam:
+        raise Bike8dError(f"{where}.camera: missing field 'K'")
+    K = as_array(cam["K"], (3, 3), f"{where}.camera.K")
+    # SPEC §1: C absent is the default centre, R absent the identity
+    C = DEFAULT_C.copy() if cam.get("C") is None else as_array(cam["C"], (3,), f"{where}.camera.C")
+    R = np.eye(3) if cam.get("R") is None else _rotation(cam["R"], f"{where}.camera.R")
+    return Image(id=iid, file_name=name, width=w, height=h, K=K, C=C, R=R)
+
+
+def _sample(a, images: dict[int, Image], where: str) -> Sample:
+    if not isinstance(a, dict):
+        raise Bike8dError(f"{where}: expected an object, got {type(a).__name__}")
+    for f in ("id", "image_id", "bbox", "keypoints"):
+        if f not in a:
+            raise Bike8dError(f"{where}: missing field {f!r}")
+    ann_id = int_id(a["id"], f"{where}.id")
+    where = f"{where} (id {ann_id})"
+    iid = int_id(a["image_id"], f"{where}.image_id")
+    if iid not in images:
+        raise Bike8dError(f"{where}.image_id: no image with id {iid}")
+    im = images[iid]
+    kp = as_array(a["keypoints"], (NUM_KEYPOINTS * 3,), f"{where}.keypoints").reshape(NUM_KEYPOINTS, 3)
+    if not np.isin(kp[:, 2], VISIBILITY).all():
+        raise Bike8dError(f"{where}.keypoints: visibility flags must be 0, 1 or 2, got "
+                          f"{sorted(set(kp[:, 2].tolist()) - set(VISIBILITY))}")
+    split = a.get("split")
+    if split is not None and split not in SPLITS:
+        raise Bike8dError(f"{where}.split: {split!r} is not one of {list(SPLITS)}")
+    s = Sample(image_id=iid, file_name=im.file_name, width=im.width, height=im.height, K=im.K, C=im.C,
+               R=im.R, default_camera=im.default_camera, bbox=_box(a["bbox"], f"{where}.bbox"),
+               keypoints=kp, annotation_id=ann_id, split=split,
+               bike_id=a.get("bike_id"), rider_id=a.get("rider_id"))
+    if a.get("bbox_bicycle") is not None:
+        s.bbox_bicycle = _box(a["bbox_bicycle"], f"{where}.bbox_bicycle")
+    if a.get("pose8d") is not None:
+        if not isinstance(a["pose8d"], dict):
+            raise Bike8dError(f"{where}.pose8d: expected an object with the 8 named parameters")
+        s.pose8d = pose_from_dict(a["pose8d"], where=f"{where}.pose8d")
+    for f in ("keypoints_3d", "keypoints_3d_canonical"):
+        if a.get(f) is not None:
+            setattr(s, f, as_array(a[f], (NUM_KEYPOINTS, 3), f"{where}.{f}"))
+    if a.get("box3d_canonical") is not None:
+        s.box3d_canonical = _box3d(a["box3d_canonical"], f"{where}.box3d_canonical")
+    return s
+
+
+def parse_coco(doc: dict, source: str) -> Coco:
+    """Check a parsed SPEC §5 annotations.json and join each annotation with its image.
+
+    Args:
+        doc: the JSON object. source: named first in every error (the file, usually).
+    Returns:
+        Coco: images by id (file names as written), one Sample per annotation in file order.
+    Raises:
+        Bike8dError naming `source`, the entry (index and id) and the field.
+    """
+    if not isinstance(doc, dict):
+        raise Bike8dError(f"{source}: expected a COCO object with 'images', 'annotations' and "
+                          f"'categories' lists, got {type(doc).__name__}")
+    for key in ("images", "annotations", "categories"):
+        if not isinstance(doc.get(key), list):
+            raise Bike8dError(f"{source}: field {key!r} missing or not a list")
+    cats = doc["categories"]
+    if cats:
+        if not isinstance(cats[0], dict):
+            raise Bike8dError(f"{source}: categories[0]: expected an object, got {type(cats[0]).__name__}")
+        if cats[0].get("keypoints") not in (None, list(NAMES)):
+            raise Bike8dError(f"{source}: categories[0].keypoints is not the 11 bike8d keypoint names "
+                              f"{list(NAMES)}")
+    images: dict[int, Image] = {}
+    for i, entry in enumerate(doc["images"]):
+        im = _image(entry, f"{source}: images[{i}]")
+        if im.id in images:
+            raise Bike8dError(f"{source}: images[{i}] (id {im.id}): duplicate image id {im.id}")
+        images[im.id] = im
+    samples = [_sample(a, images, f"{source}: annotations[{j}]") for j, a in enumerate(doc["annotations"])]
+    return Coco(images=images, samples=samples)
+
+
+def read_coco_boxes(doc: dict, source: str) -> tuple[dict[int, tuple[str, int, int]],
+                                                     list[tuple[int, list[float], list[float] | None]]]:
+    """The boxes of a SPEC §5 document (checked by parse_coco).
+
+    Returns:
+        images: {image id: (file_name as written, width, height)};
+        boxes: one (image id, bbox [x, y, w, h], bbox_bicycle [x, y, w, h] or None) per annotation.
+    """
+    coco = parse_coco(doc, source)
+    images = {iid: (im.file_name, im.width, im.height) for iid, im in coco.images.items()}
+    boxes = [(s.image_id, s.bbox.tolist(), None if s.bbox_bicycle is None else s.bbox_bicycle.tolist())
+             for s in coco.samples]
+    return images, boxes
 
 
 def load_dataset(root: str, *, require_3d: bool = False) -> Dataset:
@@ -109,68 +289,15 @@ def load_dataset(root: str, *, require_3d: bool = False) -> Dataset:
         raise Bike8dError(f"{root}: no {ANNOTATIONS} (not a bike8d/COCO dataset folder)")
     try:
         with open(path) as f:
-            data = json.load(f)
-    except json.JSONDecodeError as e:
+            doc = json.load(f)
+    except (UnicodeDecodeError, json.JSONDecodeError) as e:
         raise Bike8dError(f"{path}: not valid JSON ({e})") from None
-    for key in ("images", "annotations", "categories"):
-        if not isinstance(data.get(key) if isinstance(data, dict) else None, list):
-            raise Bike8dError(f"{path}: field {key!r} missing or not a list")
-    cats = data["categories"]
-    if cats and cats[0].get("keypoints") not in (None, list(NAMES)):
-        raise Bike8dError(f"{path}: categories[0].keypoints is not the 11 bike8d keypoint names "
-                          f"{list(NAMES)}")
-
-    images = {}
-    for i, im in enumerate(data["images"]):
-        where = f"{path}: images[{i}]"
-        iid = _field(im, "id", where)
-        w, h = int(_field(im, "width", where)), int(_field(im, "height", where))
-        if w <= 0 or h <= 0:
-            raise Bike8dError(f"{where}: width/height must be positive, got {w}x{h}")
-        cam = im.get("camera")
-        if cam is not None:
-            K = _array(_field(cam, "K", f"{where}.camera"), (3, 3), f"{where}.camera.K")
-            C = _array(_field(cam, "C", f"{where}.camera"), (3,), f"{where}.camera.C")
-        else:
-            default = Camera.default(w, h)
-            K, C = default.K, default.C
-        images[iid] = (os.path.join(root, str(_field(im, "file_name", where))), w, h, K, C)
-
-    samples, has_3d = [], True
-    for j, a in enumerate(data["annotations"]):
-        where = f"{path}: annotations[{j}]"
-        iid = _field(a, "image_id", where)
-        if iid not in images:
-            raise Bike8dError(f"{where}.image_id: {iid!r} names no image")
-        fname, w, h, K, C = images[iid]
-        kp = _array(_field(a, "keypoints", where), (NUM_KEYPOINTS * 3,), f"{where}.keypoints").reshape(-1, 3)
-        if not np.isin(kp[:, 2], (0, 1, 2)).all():
-            raise Bike8dError(f"{where}.keypoints: visibility flags must be 0, 1 or 2")
-        s = Sample(image_id=iid, file_name=fname, width=w, height=h, K=K, C=C,
-                   bbox=_array(_field(a, "bbox", where), (4,), f"{where}.bbox"), keypoints=kp,
-                   annotation_id=a.get("id"))
-        if "pose8d" in a:
-            s.pose8d = pose_from_dict(a["pose8d"], where=f"{where}.pose8d")
-        if "keypoints_3d" in a:
-            s.keypoints_3d = _array(a["keypoints_3d"], (NUM_KEYPOINTS, 3), f"{where}.keypoints_3d")
-        if "keypoints_3d_canonical" in a:
-            s.keypoints_3d_canonical = _array(a["keypoints_3d_canonical"], (NUM_KEYPOINTS, 3),
-                                              f"{where}.keypoints_3d_canonical")
-        if "box3d_canonical" in a:
-            b = a["box3d_canonical"]
-            s.box3d_canonical = {k: _array(_field(b, k, f"{where}.box3d_canonical"), (3,),
-                                           f"{where}.box3d_canonical.{k}").tolist() for k in ("min", "max")}
-        s.bike_id, s.rider_id = a.get("bike_id"), a.get("rider_id")
-        split = a.get("split")
-        if split is not None and split not in SPLITS:
-            raise Bike8dError(f"{where}.split: {split!r} is not one of {list(SPLITS)}")
-        s.split = split
-        complete = all(x is not None for x in (s.pose8d, s.keypoints_3d, s.keypoints_3d_canonical,
-                                                s.box3d_canonical))
-        if require_3d and not complete:
-            missing = [k for k in ("pose8d", "keypoints_3d", "keypoints_3d_canonical", "box3d_canonical")
-                       if k not in a]
-            raise Bike8dError(f"{where}: synthetic 3D field(s) {missing} missing (a real dataset?)")
-        has_3d &= complete
-        samples.append(s)
-    return Dataset(root=root, samples=samples, has_3d=has_3d and bool(samples))
+    coco = parse_coco(doc, path)
+    for j, s in enumerate(coco.samples):
+        s.file_name = os.path.join(root, s.file_name)
+        if require_3d and not s.complete_3d:
+            missing = [f for f in SYNTHETIC_FIELDS if getattr(s, f) is None]
+            raise Bike8dError(f"{path}: annotations[{j}] (id {s.annotation_id}): synthetic 3D field(s) "
+                              f"{missing} missing (a real dataset?)")
+    samples = coco.samples
+    return Dataset(root=root, samples=samples, has_3d=bool(samples) and all(s.complete_3d for s in samples))

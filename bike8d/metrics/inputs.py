@@ -5,12 +5,13 @@ Everything wrong is a Bike8dError naming the file, the entry and the field; noth
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
+from bike8d.data.coco import as_array, parse_coco
+from bike8d.data.coco import int_id as _int_id
 from bike8d.errors import Bike8dError
-from bike8d.geometry import Camera
 from bike8d.kinematics.keypoints import NUM_KEYPOINTS
 from bike8d.kinematics.pose import pose_from_dict
 
@@ -33,6 +34,7 @@ class GtSample:
     keypoints_3d: np.ndarray | None = None  # (11, 3) world
     keypoints_3d_canonical: np.ndarray | None = None  # (11, 3) body frame
     box3d_canonical: dict | None = None  # {"min": [3], "max": [3]}
+    R: np.ndarray = field(default_factory=lambda: np.eye(3))  # (3, 3) world -> camera (SPEC §1)
 
     @property
     def has_3d(self) -> bool:
@@ -52,92 +54,15 @@ class Prediction:
     heading: np.ndarray | None  # (3,)
 
 
-def as_array(value, shape: tuple[int, ...], where: str) -> np.ndarray:
-    """A finite float array of exactly `shape`, else Bike8dError naming `where`."""
-    try:
-        a = np.asarray(value, dtype=float)
-    except (TypeError, ValueError):
-        raise Bike8dError(f"{where}: expected numbers of shape {shape}, got {str(value)[:80]}") from None
-    if a.shape != shape:
-        raise Bike8dError(f"{where}: expected shape {shape}, got {a.shape}")
-    if not np.all(np.isfinite(a)):
-        raise Bike8dError(f"{where}: contains NaN or inf: {np.round(a, 4).tolist()}")
-    return a
-
-
-def _int_id(value, where: str) -> int:
-    if isinstance(value, bool) or not isinstance(value, int | np.integer | float) or int(value) != value:
-        raise Bike8dError(f"{where}: expected an integer id, got {value!r}")
-    return int(value)
-
-
-def _box3d(value, where: str) -> dict:
-    if not isinstance(value, dict) or "min" not in value or "max" not in value:
-        raise Bike8dError(f"{where}: expected {{'min': [3], 'max': [3]}}, got {str(value)[:80]}")
-    lo = as_array(value["min"], (3,), f"{where}.min")
-    hi = as_array(value["max"], (3,), f"{where}.max")
-    if not np.all(hi > lo):
-        raise Bike8dError(f"{where}: min {lo.tolist()} must be below max {hi.tolist()} on every axis")
-    return {"min": lo.tolist(), "max": hi.tolist()}
-
-
 def parse_ground_truth(gt: dict, source: str = "ground truth") -> list[GtSample]:
-    """A COCO dict (SPEC §5) -> samples, one per annotation, with each image's camera (or the default)."""
-    if not isinstance(gt, dict) or not isinstance(gt.get("images"), list) \
-            or not isinstance(gt.get("annotations"), list):
-        raise Bike8dError(f"{source}: expected a COCO object with 'images' and 'annotations' lists")
-    images = {}
-    for i, im in enumerate(gt["images"]):
-        where = f"{source}: images[{i}]"
-        if not isinstance(im, dict) or "id" not in im:
-            raise Bike8dError(f"{where}: missing field 'id'")
-        iid = _int_id(im["id"], f"{where}.id")
-        if iid in images:
-            raise Bike8dError(f"{where}: duplicate image id {iid}")
-        w, h = (im.get(k) for k in ("width", "height"))
-        if not all(isinstance(x, int | float) and x > 0 for x in (w, h)):
-            raise Bike8dError(f"{where} (id {iid}): 'width' and 'height' must be positive, got {w}, {h}")
-        cam = im.get("camera")
-        if cam is None:
-            d = Camera.default(int(w), int(h))
-            images[iid] = (d.K, d.C, True)
-        else:
-            if not isinstance(cam, dict):
-                raise Bike8dError(f"{where} (id {iid}).camera: expected {{'K': 3x3, 'C': [3]}}")
-            images[iid] = (as_array(cam.get("K"), (3, 3), f"{where} (id {iid}).camera.K"),
-                           as_array(cam.get("C"), (3,), f"{where} (id {iid}).camera.C"), False)
-    samples = []
-    for j, a in enumerate(gt["annotations"]):
-        where = f"{source}: annotations[{j}]"
-        if not isinstance(a, dict):
-            raise Bike8dError(f"{where}: expected an object")
-        for f in ("id", "image_id", "bbox", "keypoints"):
-            if f not in a:
-                raise Bike8dError(f"{where}: missing field {f!r}")
-        where = f"{where} (id {a['id']})"
-        iid = _int_id(a["image_id"], f"{where}.image_id")
-        if iid not in images:
-            raise Bike8dError(f"{where}.image_id: no image with id {iid}")
-        bbox = as_array(a["bbox"], (4,), f"{where}.bbox")
-        if bbox[2] <= 0 or bbox[3] <= 0:
-            raise Bike8dError(f"{where}.bbox: width and height must be positive, got {bbox.tolist()}")
-        kp = as_array(a["keypoints"], (NUM_KEYPOINTS * 3,), f"{where}.keypoints").reshape(NUM_KEYPOINTS, 3)
-        K, C, default = images[iid]
-        s = GtSample(ann_id=_int_id(a["id"], f"{where}.id"), image_id=iid, bbox=bbox, keypoints=kp, K=K, C=C,
-                     default_camera=default, split=a.get("split"))
-        if a.get("pose8d") is not None:
-            if not isinstance(a["pose8d"], dict):
-                raise Bike8dError(f"{where}.pose8d: expected an object with the 8 named parameters")
-            s.pose = pose_from_dict(a["pose8d"], where=f"{where}.pose8d")
-        if a.get("keypoints_3d") is not None:
-            s.keypoints_3d = as_array(a["keypoints_3d"], (NUM_KEYPOINTS, 3), f"{where}.keypoints_3d")
-        if a.get("keypoints_3d_canonical") is not None:
-            s.keypoints_3d_canonical = as_array(a["keypoints_3d_canonical"], (NUM_KEYPOINTS, 3),
-                                                f"{where}.keypoints_3d_canonical")
-        if a.get("box3d_canonical") is not None:
-            s.box3d_canonical = _box3d(a["box3d_canonical"], f"{where}.box3d_canonical")
-        samples.append(s)
-    return samples
+    """A COCO dict (SPEC §5) -> samples, one per annotation, with each image's camera (or the default).
+
+    The checks are `bike8d.data.coco.parse_coco`'s (the one reader of SPEC §5); errors name `source`."""
+    return [GtSample(ann_id=s.annotation_id, image_id=s.image_id, bbox=s.bbox, keypoints=s.keypoints, K=s.K,
+                     C=s.C, default_camera=s.default_camera, split=s.split, pose=s.pose8d,
+                     keypoints_3d=s.keypoints_3d, keypoints_3d_canonical=s.keypoints_3d_canonical,
+                     box3d_canonical=s.box3d_canonical, R=s.R)
+            for s in parse_coco(gt, source).samples]
 
 
 def parse_predictions(preds, image_ids: set[int], need_pose: bool,

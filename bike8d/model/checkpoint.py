@@ -23,6 +23,13 @@ from bike8d.model.network import Bike8dNet, NetworkConfig, build_network
 
 FORMAT = "bike8d-checkpoint-1"
 BEST, LAST = "best.safetensors", "last.safetensors"
+WEIGHTS_DIR = Path(__file__).resolve().parent.parent / "weights"  # the shipped default model
+DEFAULT_WEIGHTS = "default.safetensors"
+
+
+def default_weights() -> Path:
+    """The default model shipped in the package (weights only; provenance in default.json beside it)."""
+    return WEIGHTS_DIR / DEFAULT_WEIGHTS
 
 
 def save_checkpoint(

@@ -23,7 +23,7 @@ from bike8d.model import sam
 from bike8d.model.blocks import ResBlock
 
 if TYPE_CHECKING:
-    from bike8d.model.network import NetworkConfig
+    from bike8d.model.config import NetworkConfig
 
 IMAGENET_MEAN = (0.485, 0.456, 0.406)
 IMAGENET_STD = (0.229, 0.224, 0.225)

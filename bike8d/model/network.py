@@ -29,8 +29,6 @@ same function class as the paper's concat) removes that plateau.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
-
 import torch
 from torch import nn
 
@@ -58,6 +56,7 @@ from bike8d.kinematics.pose import (
     THETA_Z,
 )
 from bike8d.model.blocks import Adaptor, HeatmapKeypointDecoder, KeypointDecoder, MidStage, mlp
+from bike8d.model.config import NetworkConfig
 from bike8d.model.encoders import ENCODERS, Encoder
 
 BOX_INFO_DIM = 4
@@ -65,49 +64,6 @@ KEYPOINT_HEADS = ("tokens", "heatmap")
 KEYPOINT_PAIRS = ("named", "either", "depth", "axial")
 
 
-@dataclass
-class NetworkConfig:
-    encoder: str = "conv"  # registry name: "conv" (CPU, trained) or "sam_vit_b" (frozen, the paper)
-    crop_size: int = 160  # side S of the crop I_b fed to the keypoint branch, px (paper 512)
-    image_size: int = 128  # side of the resized full image I for the translation branch, px (paper 512)
-    share_encoder: bool = False  # one encoder for both branches (always for frozen encoders)
-    conv_widths: list[int] = field(default_factory=lambda: [32, 64, 128])  # conv encoder stage widths
-    conv_blocks: list[int] = field(default_factory=lambda: [1, 1, 1])  # ResBlocks per stage
-    conv_stem: int = 24  # conv encoder stem channels
-    sam_checkpoint: str = ""  # path of sam_vit_b_01ec64.pth (encoder sam_vit_b)
-    sam_image_size: int = 1024  # SAM input side: images are resized to it (1024 -> 64 x 64 latent)
-    adaptor_channels: int = 96  # width of the adaptor conv stages
-    adaptor_k_size: int = 4  # A_K output side: latent vector = latent_dim = C x side^2
-    adaptor_t_size: int = 2  # A_T output side (paper 256 x 2 x 2)
-    latent_dim: int = 1024  # flattened adaptor output (paper 1024)
-    mid_hidden: int = 512  # hidden width of L_K / L_T
-    feature_dim: int = 256  # f_K, f_T (paper 256)
-    head_hidden: int = 256  # hidden width of the MLP heads
-    dropout: float = 0.1  # dropout in L_K / L_T
-    keypoint_head: str = "tokens"  # Dec_2DK: "tokens" (the paper: f_K -> 11 tokens, self-attention)
-    # or "heatmap" (soft-argmax heatmaps on the encoder latent; see blocks.HeatmapKeypointDecoder)
-    heatmap_channels: int = 64  # heatmap head width
-    heatmap_upsample: int = 1  # x2 upsampling stages of the heatmap head, each meeting the encoder's
-    # map of its resolution (conv, crop 192: latent 12 x 12 -> 24 x 24 with upsample 1, 48 x 48 with 2)
-    keypoint_pairs: str = "named"  # how Dec_2DK names the handle and pedal pairs: "named" (the SPEC's
-    # left / right, the paper), "either" (no identity), "depth" (nearer, farther: what occlusion shows);
-    # the fitted pose gives them their SPEC names back (fit). See losses._pair_targets, kinematics.fit
-    heads_see_keypoints: bool = False  # Dec_R and Dec_ps also read Dec_2DK's keypoints (detached)
-    keypoint_gain: float = 4.0  # those 22 numbers x this: as loud as the 256 features of f_K
-    token_dim: int = 64  # Dec_2DK keypoint token width
-    attn_heads: int = 4  # Dec_2DK self-attention heads
-    delta_scale_m: float = 0.1  # Dec_3D outputs residuals in units of this many metres
-    pedal_double_angle: bool = True  # Dec_ps also predicts 2 theta_p (see module docstring)
-    fit_articulation: list[str] = field(default_factory=list)  # at inference, re-fit these angles
-    # ("theta_p", "theta_s") to Dec_2DK's keypoints (kinematics.fit); [] = the network's own values
-    fit_sigma: float = 0.03  # expected keypoint error of the fit, normalised crop units
-    fit_prior_deg: float | None = None  # prior around the network's angle; None = keypoints alone
-    fit_swap_penalty: float = 4.0  # "depth" pairs: cost (in sigma^2) of reading a pair the other way
-    fit_pose: bool = False  # then all 8 parameters: MAP of keypoints and pose (kinematics.refine_pose)
-    fit_pose_prior: list[float] = field(  # its prior sigmas around the network's pose (deg / m, SPEC order)
-        default_factory=lambda: [30.0, 15.0, 2.5, 15.0, 1.5, 0.05, 0.04, 0.5]
-    )
-    box_info_gain: float = 16.0  # box numbers x this before the concat: as loud as the 1024 BN'd latents
 
 
 def _vec_to_deg(v: torch.Tensor) -> torch.Tensor:

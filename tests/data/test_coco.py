@@ -6,18 +6,23 @@ import os
 import numpy as np
 import pytest
 
-from bike8d.data.coco import CATEGORY, load_dataset, write_json_atomic
+from bike8d.data.coco import CATEGORY, load_dataset, parse_coco, read_coco_boxes, write_json_atomic
 from bike8d.errors import Bike8dError
 from bike8d.geometry.camera import Camera
+from bike8d.geometry.rotation import euler_xyz_to_matrix
+from bike8d.metrics.inputs import parse_ground_truth
 
 
-def _real(tmp_path, **ann_over):
+def _doc(**ann_over):
     ann = {"id": 1, "image_id": 7, "category_id": 1, "bbox": [1, 2, 30, 40], "keypoints": [0] * 33,
            "num_keypoints": 0, "iscrowd": 0, "area": 1200}
     ann.update(ann_over)
-    write_json_atomic(tmp_path / "annotations.json", {
-        "images": [{"id": 7, "file_name": "a.jpg", "width": 256, "height": 128}],
-        "annotations": [ann], "categories": [CATEGORY]})
+    return {"images": [{"id": 7, "file_name": "a.jpg", "width": 256, "height": 128}],
+            "annotations": [ann], "categories": [CATEGORY]}
+
+
+def _real(tmp_path, **ann_over):
+    write_json_atomic(tmp_path / "annotations.json", _doc(**ann_over))
     return str(tmp_path)
 
 
@@ -32,12 +37,17 @@ def test_real_dataset_defaults_camera_and_has_no_3d(tmp_path):
 
 
 @pytest.mark.parametrize("over, field", [
-    ({"keypoints": [0] * 30}, r"annotations\[0\]\.keypoints: expected 33"),
-    ({"bbox": [1, 2]}, r"annotations\[0\]\.bbox"),
-    ({"image_id": 99}, r"annotations\[0\]\.image_id"),
-    ({"pose8d": {"theta_p": 1}}, r"annotations\[0\]\.pose8d: missing pose parameter"),
-    ({"split": "test"}, r"annotations\[0\]\.split"),
-    ({"keypoints": [0, 0, 5] * 11}, r"visibility"),
+    ({"keypoints": [0] * 30}, r"annotations\[0\] \(id 1\)\.keypoints: expected shape \(33,\)"),
+    ({"bbox": [1, 2]}, r"annotations\[0\] \(id 1\)\.bbox"),
+    ({"bbox": [1, 2, 0, 4]}, r"annotations\[0\] \(id 1\)\.bbox: width and height must be positive"),
+    ({"bbox_bicycle": [1, 2, 3]}, r"annotations\[0\] \(id 1\)\.bbox_bicycle: expected shape \(4,\)"),
+    ({"image_id": 99}, r"annotations\[0\] \(id 1\)\.image_id: no image with id 99"),
+    ({"image_id": "7"}, r"annotations\[0\] \(id 1\)\.image_id: expected an integer id"),
+    ({"pose8d": {"theta_p": 1}}, r"annotations\[0\] \(id 1\)\.pose8d: missing pose parameter"),
+    ({"keypoints_3d": [[0, 0, 0]] * 10}, r"annotations\[0\] \(id 1\)\.keypoints_3d: expected shape"),
+    ({"box3d_canonical": {"min": [0, 0, 0], "max": [1, 0, 1]}}, r"box3d_canonical: min .* below max"),
+    ({"split": "test"}, r"annotations\[0\] \(id 1\)\.split"),
+    ({"keypoints": [0, 0, 5] * 11}, r"annotations\[0\] \(id 1\)\.keypoints: visibility"),
 ])
 def test_validation_names_file_and_field(tmp_path, over, field):
     root = _real(tmp_path, **over)
@@ -62,3 +72,77 @@ def test_write_json_atomic_leaves_no_temporaries(tmp_path):
     with pytest.raises(TypeError):
         write_json_atomic(p, {"a": object()})
     assert json.loads(p.read_text()) == {"a": 2} and os.listdir(p.parent) == ["x.json"]
+
+
+def test_bbox_bicycle_and_camera_rotation_are_read(tmp_path):
+    doc = _doc(bbox_bicycle=[3, 4, 20, 25])
+    R = euler_xyz_to_matrix(np.array([5.0, -20.0, 2.0]))
+    doc["images"][0]["camera"] = {"K": Camera.default(256, 128).K.tolist(), "C": [0.0, -1.0, -10.0],
+                                  "R": R.tolist()}
+    coco = parse_coco(doc, "x.json")
+    im, s = coco.images[7], coco.samples[0]
+    assert im.file_name == "a.jpg" and s.file_name == "a.jpg" and not im.default_camera
+    np.testing.assert_allclose(im.R, R)
+    np.testing.assert_allclose(s.R, R)
+    np.testing.assert_allclose(s.bbox_bicycle, [3, 4, 20, 25])
+    np.testing.assert_allclose(s.C, [0.0, -1.0, -10.0])
+    ds = load_dataset(_real(tmp_path, bbox_bicycle=[3, 4, 20, 25]))  # no camera: default, R = I
+    s = ds.samples[0]
+    assert s.default_camera and s.file_name == os.path.join(str(tmp_path), "a.jpg")
+    np.testing.assert_array_equal(s.R, np.eye(3))
+    np.testing.assert_allclose(s.bbox_bicycle, [3, 4, 20, 25])
+    assert parse_coco(_doc(), "x.json").samples[0].bbox_bicycle is None
+    doc["images"][0]["camera"]["R"] = (2 * R).tolist()
+    with pytest.raises(Bike8dError, match=r"x\.json: images\[0\] \(id 7\)\.camera\.R: not a rotation"):
+        parse_coco(doc, "x.json")
+    doc["images"][0]["camera"]["R"] = [[1, 0, 0], [0, 1, 0]]
+    with pytest.raises(Bike8dError, match=r"images\[0\] \(id 7\)\.camera\.R: expected shape \(3, 3\)"):
+        parse_coco(doc, "x.json")
+
+
+@pytest.mark.parametrize("parse", [parse_coco, parse_ground_truth])
+def test_duplicate_image_id_refused(parse):
+    doc = _doc()
+    doc["images"].append({"id": 7, "file_name": "b.jpg", "width": 10, "height": 10})
+    with pytest.raises(Bike8dError, match=r"gt\.json: images\[1\] \(id 7\): duplicate image id 7"):
+        parse(doc, "gt.json")
+
+
+@pytest.mark.parametrize("field, value, message", [
+    ("width", 0, r"images\[0\] \(id 7\): 'width' and 'height' must be positive"),
+    ("id", "seven", r"images\[0\]\.id: expected an integer id"),
+    ("camera", {"K": [[1, 0, 0]], "C": [0, 0, 0]}, r"images\[0\] \(id 7\)\.camera\.K: expected shape"),
+])
+def test_bad_image_refused(field, value, message):
+    doc = _doc()
+    doc["images"][0][field] = value
+    with pytest.raises(Bike8dError, match=message):
+        parse_coco(doc, "gt.json")
+
+
+def test_bad_category_keypoints_refused():
+    doc = _doc()
+    doc["categories"] = [dict(CATEGORY, keypoints=["a"] * 11)]
+    with pytest.raises(Bike8dError, match=r"gt\.json: categories\[0\]\.keypoints"):
+        parse_coco(doc, "gt.json")
+
+
+def test_ground_truth_parser_refuses_a_bad_visibility_flag():
+    gt = _doc(keypoints=[10, 10, 2] * 10 + [10, 10, 3])
+    with pytest.raises(Bike8dError, match=r"gt\.json: annotations\[0\] \(id 1\)\.keypoints: visibility"):
+        parse_ground_truth(gt, "gt.json")
+    (g,) = parse_ground_truth(_doc(), "gt.json")  # same checks, GtSample as before
+    assert g.ann_id == 1 and g.image_id == 7 and g.default_camera and g.pose is None and not g.has_3d
+
+
+def test_read_coco_boxes():
+    doc = _doc(bbox_bicycle=[3, 4, 20, 25])
+    doc["images"].append({"id": 8, "file_name": "sub/b.jpg", "width": 64, "height": 48})
+    doc["annotations"].append(dict(doc["annotations"][0], id=2, image_id=8, bbox=[0, 0, 5, 6],
+                                   bbox_bicycle=None))
+    images, boxes = read_coco_boxes(doc, "det.json")
+    assert images == {7: ("a.jpg", 256, 128), 8: ("sub/b.jpg", 64, 48)}
+    assert boxes == [(7, [1.0, 2.0, 30.0, 40.0], [3.0, 4.0, 20.0, 25.0]), (8, [0.0, 0.0, 5.0, 6.0], None)]
+    doc["annotations"][1]["image_id"] = 9
+    with pytest.raises(Bike8dError, match=r"det\.json: annotations\[1\] \(id 2\)\.image_id: no image"):
+        read_coco_boxes(doc, "det.json")

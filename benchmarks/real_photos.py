@@ -1,0 +1,157 @@
+"""Where the model stands on real photographs: the real-photo dev set (scripts/real_dev.py builds it).
+
+    python scripts/real_dev.py --out DEV            # the dev set as a SPEC §5 folder
+    python benchmarks/real_photos.py --data DEV [--model CKPT_OR_RUN] --out OUT
+
+Per box kind (the cyclist box `bbox`, and the bicycle's own `bbox_bicycle`), with each photo's camera
+as `bike8d predict` picks it (EXIF focal length, else the SPEC default scaled to the photo):
+- facing: for side and three-quarter views, is the front wheel on the correct side (the sign of
+  cos heading)? front/rear: for front and rear views, towards or away from the camera (sign of sin)?
+- heading error: |predicted - labelled heading| (wrapped), median over all bicycles and per view.
+- PCK@0.1 / @0.2: share of labelled keypoints (vis > 0) within 0.1 / 0.2 of the bicycle box's longer
+  side, per keypoint, for the pose's keypoints (projected 3D) and for the network's own 2D keypoints.
+Writes OUT/metrics.json, OUT/sheet.png (one tile a bicycle: prediction drawn, labels as white crosses,
+labelled / predicted heading) and prints a markdown table.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+
+import numpy as np
+from PIL import Image, ImageDraw
+
+from bike8d.atomic import write_json_atomic
+from bike8d.data.coco import ANNOTATIONS
+from bike8d.geometry.camera import DEFAULT_C, project
+from bike8d.kinematics.keypoints import NAMES
+from bike8d.kinematics.pose import wrap_deg
+from bike8d.photos.draw import MAX_SIDE, overlay
+from bike8d.photos.images import camera_for, load_image
+from bike8d.predictor import Predictor
+
+KINDS = {"cyclist": "bbox", "bicycle": "bbox_bicycle"}
+TILE = 240
+
+
+def score(preds: list[dict], anns: list[dict], Ks: list[np.ndarray]) -> dict:
+    """Metrics of one box kind: preds[i] for anns[i] (photo camera Ks[i])."""
+    err = np.array([abs(float(wrap_deg(p["heading_deg"] - a["heading_deg"]))) for p, a in zip(preds, anns)])
+    views = np.array([a["view"] for a in anns])
+    cos_ok = [
+        np.sign(np.cos(np.radians(p["heading_deg"]))) == np.sign(np.cos(np.radians(a["heading_deg"])))
+        for p, a in zip(preds, anns)
+    ]
+    sin_ok = [
+        np.sign(np.sin(np.radians(p["heading_deg"]))) == np.sign(np.sin(np.radians(a["heading_deg"])))
+        for p, a in zip(preds, anns)
+    ]
+    side = np.isin(views, ["side", "three_quarter"])
+    fr = np.isin(views, ["front", "rear"])
+    out = {
+        "n": len(anns),
+        "facing_side_correct": [int(np.sum(np.array(cos_ok)[side])), int(side.sum())],
+        "front_rear_correct": [int(np.sum(np.array(sin_ok)[fr])), int(fr.sum())],
+        "heading_error_median": float(np.median(err)) if len(err) else None,
+        "heading_error_median_by_view": {v: float(np.median(err[views == v])) for v in sorted(set(views))},
+        "within_45deg": int((err < 45).sum()),
+    }
+    for src in ("pose", "net"):
+        hits = {t: np.zeros(len(NAMES)) for t in (0.1, 0.2)}
+        count = np.zeros(len(NAMES))
+        for p, a, K in zip(preds, anns, Ks):
+            kp = np.asarray(a["keypoints"], float).reshape(-1, 3)
+            uv = (
+                project(np.asarray(p["keypoints_3d"]), K, DEFAULT_C)
+                if src == "pose"
+                else np.asarray(p["keypoints_2d"])
+            )
+            side_px = max(a["bbox_bicycle"][2:])
+            d = np.linalg.norm(uv - kp[:, :2], axis=1) / side_px
+            m = kp[:, 2] > 0
+            count += m
+            for t in hits:
+                hits[t] += m & (d < t)
+        for t in hits:
+            out[f"pck{t}_{src}"] = float(hits[t].sum() / max(count.sum(), 1))
+            out[f"pck{t}_{src}_per_keypoint"] = {
+                n: (float(h / c) if c else None) for n, h, c in zip(NAMES, hits[t], count)
+            }
+    return out
+
+
+def tile(rgb, pred, K, ann) -> Image.Image:
+    H, W = rgb.shape[:2]
+    s = min(1.0, MAX_SIDE / max(H, W))
+    img = overlay(rgb, [pred], K, [np.asarray(pred["keypoints_3d_canonical"])])
+    d = ImageDraw.Draw(img)
+    kp = np.asarray(ann["keypoints"], float).reshape(-1, 3)
+    for u, v, vis in kp:
+        if vis > 0:
+            u, v = u * s, v * s
+            d.line([(u - 5, v - 5), (u + 5, v + 5)], fill=(255, 255, 255), width=2)
+            d.line([(u - 5, v + 5), (u + 5, v - 5)], fill=(255, 255, 255), width=2)
+    x, y, w, h = (t * s for t in ann["bbox"])
+    side = max(w, h) * 1.3
+    cx, cy = x + w / 2, y + h / 2
+    crop = img.crop(
+        (int(cx - side / 2), int(cy - side / 2 - 0.1 * side), int(cx + side / 2), int(cy + side / 2))
+    ).resize((TILE, TILE))
+    d = ImageDraw.Draw(crop)
+    text = f"{ann['view']}: label {ann['heading_deg']:.0f}, pred {pred['heading_deg']:.0f}"
+    d.rectangle([0, TILE - 16, TILE, TILE], fill=(0, 0, 0))
+    d.text((3, TILE - 14), text, fill=(255, 255, 0))
+    return crop
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--data", required=True, help="the dev set folder (scripts/real_dev.py --out)")
+    ap.add_argument("--model", default=None, help="checkpoint or run folder (default: the shipped model)")
+    ap.add_argument("--out", required=True)
+    args = ap.parse_args()
+    doc = json.load(open(os.path.join(args.data, ANNOTATIONS)))
+    images = {im["id"]: im for im in doc["images"]}
+    pred = Predictor.from_checkpoint(args.model) if args.model else Predictor.from_pretrained()
+    photos = {i: load_image(os.path.join(args.data, im["file_name"])) for i, im in images.items()}
+    Ks = {i: camera_for(p)[0] for i, p in photos.items()}
+    anns = doc["annotations"]
+    metrics, tiles = {"model": pred.meta.get("path"), "photos": len(images)}, []
+    for kind, field in KINDS.items():
+        items = [(photos[a["image_id"]].rgb, [a[field]], Ks[a["image_id"]], a["image_id"]) for a in anns]
+        preds = [r[0] for r in pred.predict_many(items)]
+        metrics[kind] = score(preds, anns, [Ks[a["image_id"]] for a in anns])
+        write_json_atomic(os.path.join(args.out, f"predictions_{kind}.json"), preds)
+        if kind == "cyclist":
+            tiles = [tile(photos[a["image_id"]].rgb, p, Ks[a["image_id"]], a) for p, a in zip(preds, anns)]
+    write_json_atomic(os.path.join(args.out, "metrics.json"), metrics, indent=1)
+    cols = 8
+    sheet = Image.new("RGB", (cols * TILE, -(-len(tiles) // cols) * TILE), (20, 20, 20))
+    for k, t in enumerate(tiles):
+        sheet.paste(t, ((k % cols) * TILE, (k // cols) * TILE))
+    sheet.save(os.path.join(args.out, "sheet.png"))
+    print(f"{len(anns)} bicycles in {len(images)} photos; model {metrics['model']}\n")
+    print(
+        "| box | facing side (side, 3/4) | front vs rear | median heading error | within 45° "
+        "| PCK@0.1 pose / net | PCK@0.2 pose / net |"
+    )
+    print("|---|---|---|---|---|---|---|")
+    for kind in KINDS:
+        m = metrics[kind]
+        print(
+            f"| {kind} | {m['facing_side_correct'][0]}/{m['facing_side_correct'][1]} | "
+            f"{m['front_rear_correct'][0]}/{m['front_rear_correct'][1]} | {m['heading_error_median']:.0f}° | "
+            f"{m['within_45deg']}/{m['n']} | {100 * m['pck0.1_pose']:.0f} / {100 * m['pck0.1_net']:.0f} % | "
+            f"{100 * m['pck0.2_pose']:.0f} / {100 * m['pck0.2_net']:.0f} % |"
+        )
+    print(
+        "\nmedian heading error by view (cyclist box):",
+        {v: round(e) for v, e in metrics["cyclist"]["heading_error_median_by_view"].items()},
+    )
+    print(f"wrote {args.out}/metrics.json, {args.out}/sheet.png")
+
+
+if __name__ == "__main__":
+    main()

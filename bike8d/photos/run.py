@@ -1,0 +1,190 @@
+"""`bike8d predict PATH... --out OUT`: photos in, SPEC §6 predictions and pictures out.
+
+Boxes come from exactly one source: `--box` (one photo), `--detections FILE` or `--detector MODEL.onnx`;
+with none of them, a single folder's own `detections.json` (how `examples/` ships its boxes).
+Photos are read one at a time and only their crops are kept until a batch of boxes is full, so a folder
+of large photos needs the memory of one photo plus a batch. A photo that cannot be read, or a box that
+is not usable, is reported on one line and skipped; the others are still predicted, and the run ends
+with a summary and a non-zero exit. Outputs are written atomically:
+
+    OUT/predictions.json   SPEC §6 list (+ file_name, score, box_kind, heading_deg, pose_camera)
+    OUT/run.json           the model, each photo's size and camera K with where K came from, errors
+    OUT/<photo>.png        the picture (photos.draw), unless vis=False
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+from bike8d.atomic import atomic_path, write_json_atomic
+from bike8d.errors import Bike8dError
+from bike8d.photos.boxes import BOX_KINDS, Box, Detections, check_box, read_detections
+from bike8d.photos.images import camera_for, list_images, load_image
+from bike8d.predictor import Predictor
+
+log = logging.getLogger(__name__)
+FOLDER_DETECTIONS = "detections.json"  # a photo folder's own boxes, used when no others are given
+
+
+@dataclass
+class PredictOptions:
+    boxes: list[tuple[float, float, float, float]] = field(default_factory=list)  # --box
+    detections: str | None = None
+    detector: str | None = None
+    detector_layout: str = "auto"
+    min_score: float = 0.3
+    model: str | None = None  # checkpoint or run folder; None: the shipped model
+    K: np.ndarray | None = None
+    fov: float | None = None
+    box_kind: str = "cyclist"
+    vis: bool = True
+    batch_size: int = 16
+
+
+def relative_names(paths: list[str], images: list[str]) -> dict[str, str]:
+    """Each image's name relative to the folder it was found in (a file given by name: its own name)."""
+    names = {}
+    for p in paths:
+        p = Path(p)
+        for im in images:
+            if im in names:
+                continue
+            if p.is_dir() and Path(im).parent == p:
+                names[im] = Path(im).relative_to(p).as_posix()
+            elif Path(im) == p:
+                names[im] = p.name
+    return names
+
+
+def _picture_name(name: str) -> str:
+    return name.replace("/", "__").rsplit(".", 1)[0] + ".png"
+
+
+class _Run:
+    def __init__(self, predictor: Predictor, out: Path, opts: PredictOptions):
+        self.predictor, self.out, self.opts = predictor, out, opts
+        self.pending: list[tuple] = []  # (name, photo, K, camera source, boxes)
+        self.n_boxes = 0
+        self.predictions: list[dict] = []
+        self.images: list[dict] = []
+        self.errors: list[str] = []
+        self.pictures: list[str] = []
+
+    def add(self, name, photo, K, source: str, boxes: list[Box]) -> None:
+        self.pending.append((name, photo, K, source, boxes))
+        self.n_boxes += len(boxes)
+        if self.n_boxes >= self.opts.batch_size:
+            self.flush()
+
+    def flush(self) -> None:
+        if not self.pending:
+            return
+        items = [(ph.rgb, [b.xywh for b in bx], K, bx[0].image_id if bx and bx[0].image_id is not None
+                  else len(self.images) + i + 1) for i, (_, ph, K, _, bx) in enumerate(self.pending)]
+        results = self.predictor.predict_many(items)
+        for (name, photo, K, source, boxes), preds, item in zip(self.pending, results, items):
+            for p, b in zip(preds, boxes):
+                p["file_name"] = name
+                p["score"] = b.score
+                p["box_kind"] = b.kind
+            self.predictions += preds
+            entry = {"id": item[3], "file_name": name, "width": photo.width, "height": photo.height,
+                     "camera": {"K": np.asarray(K).tolist()}, "camera_source": source,
+                     "boxes": len(boxes)}
+            if self.opts.vis:
+                from bike8d.photos.draw import picture  # matplotlib-free, but only when drawing
+
+                pic = picture(photo.rgb, preds, np.asarray(K), [np.asarray(p["keypoints_3d_canonical"])
+                                                                  for p in preds])
+                path = self.out / _picture_name(name)
+                with atomic_path(path, suffix=".png") as tmp:
+                    pic.save(tmp, format="PNG")
+                entry["picture"] = path.name
+                self.pictures.append(str(path))
+            self.images.append(entry)
+        self.pending, self.n_boxes = [], 0
+
+
+def predict_photos(paths: list[str], out: str | os.PathLike, opts: PredictOptions) -> dict:
+    """Run the predictor over photos; write OUT/predictions.json, run.json and pictures.
+    Returns the run summary; raises Bike8dError after writing when any photo or box failed."""
+    if opts.box_kind not in BOX_KINDS:
+        raise Bike8dError(f"--box-kind: {opts.box_kind!r} is not one of {list(BOX_KINDS)}")
+    sources = [bool(opts.boxes), opts.detections is not None, opts.detector is not None]
+    folder_file = [Path(p) / FOLDER_DETECTIONS for p in paths if (Path(p) / FOLDER_DETECTIONS).is_file()]
+    if sum(sources) == 0 and len(paths) == 1 and folder_file:
+        opts.detections, sources[1] = str(folder_file[0]), True
+        log.info("boxes from %s (the folder's own detections file)", folder_file[0])
+    if sum(sources) == 0:
+        raise Bike8dError("no boxes: give --box X,Y,W,H (one photo), --detections FILE (COCO results or "
+                          "dataset) or --detector MODEL.onnx (a COCO-class YOLO-style detector)")
+    if sum(sources) > 1:
+        raise Bike8dError("give boxes one way only: --box, --detections or --detector")
+    if opts.batch_size < 1:
+        raise Bike8dError(f"--batch-size must be at least 1, got {opts.batch_size}")
+    images = list_images(paths)
+    if not images:
+        raise Bike8dError(f"no image files in {' '.join(map(str, paths))} "
+                          "(looked for JPEG, PNG, WebP, BMP, TIFF)")
+    if opts.boxes and len(images) != 1:
+        raise Bike8dError(f"--box is for a single photo; {len(images)} were given (use --detections)")
+    names = relative_names(paths, images)
+    detections: Detections | None = None
+    if opts.detections is not None:
+        detections = read_detections(opts.detections, opts.box_kind)
+    detector = None
+    if opts.detector is not None:
+        from bike8d.photos.detector import OnnxDetector
+
+        detector = OnnxDetector(opts.detector, opts.detector_layout, score_threshold=opts.min_score)
+    predictor = (Predictor.from_checkpoint(opts.model, batch_size=opts.batch_size) if opts.model
+                 else Predictor.from_pretrained(batch_size=opts.batch_size))
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    run = _Run(predictor, out, opts)
+    if detections is not None:
+        missing = sorted(set(n for n, b in detections.boxes.items() if b) - set(names.values()))
+        for n in missing:
+            run.errors.append(f"--detections {opts.detections}: file_name {n!r} is not among the photos")
+    for path in tqdm(images, desc="predict", unit="photo", disable=len(images) < 2):
+        name = names[path]
+        try:
+            photo = load_image(path)
+            if opts.boxes:
+                raw = [Box(tuple(b), kind=opts.box_kind) for b in opts.boxes]
+            elif detections is not None:
+                raw = detections.boxes.get(name, [])
+            else:
+                raw = detector.boxes(photo.rgb, opts.box_kind)
+            boxes = []
+            for k, b in enumerate(raw):
+                try:
+                    b.xywh = check_box(b.xywh, photo.width, photo.height, f"{path}: box {k}")
+                    boxes.append(b)
+                except Bike8dError as e:
+                    run.errors.append(str(e))
+            K, source = camera_for(photo, opts.K, opts.fov)
+        except Bike8dError as e:
+            run.errors.append(str(e))
+            continue
+        log.info("%s: %d box(es), camera K from %s (fx %.0f px)", name, len(boxes), source, K[0, 0])
+        run.add(name, photo, K, source, boxes)
+    run.flush()
+    write_json_atomic(out / "predictions.json", run.predictions)
+    summary = {"model": predictor.meta.get("path"), "box_source": ["--box", "--detections", "--detector"][
+        sources.index(True)], "box_kind": opts.box_kind, "images": run.images, "errors": run.errors}
+    write_json_atomic(out / "run.json", summary, indent=1)
+    summary["pictures"] = run.pictures
+    if run.errors:
+        for e in run.errors:
+            log.error("%s", e)
+        raise Bike8dError(f"{len(run.errors)} problem(s) (listed above and in {out / 'run.json'}); "
+                          f"{len(run.images)} of {len(images)} photo(s) predicted, "
+                          f"{len(run.predictions)} bicycle(s), written to {out}")
+    return summary

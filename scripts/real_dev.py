@@ -1,0 +1,173 @@
+#!/usr/bin/env python3
+"""Build the real-photo dev set (benchmarks/real_dev/) as a SPEC §5 dataset folder in a cache.
+
+    python scripts/real_dev.py [--out ~/.cache/bike8d/real_dev] [--images DIR ...] [--merge]
+
+`benchmarks/real_dev/labels.json` is the source of truth: per photo its source (repository, path, commit,
+licence, author), the scale it was stored at, and per bicycle the boxes, view, coarse heading and the
+11 keypoints placed by eye. Photos whose licence allows it are committed in `benchmarks/real_dev/images/`;
+the others are looked for in the `--images` folders (a local copy) and else fetched from their source
+URL (raw.githubusercontent.com at the recorded commit, resized by the recorded scale). Every stored file
+is checked against its recorded sha256, so a photo that differs from the labelled one is refused.
+
+Writes OUT/annotations.json (SPEC §5: `bbox` = bicycle and rider, `bbox_bicycle`, plus the fields
+`view`, `heading_deg`, `rider`, `bike_type` of each annotation and `source`, `licence` of each image)
+and OUT/<file_name> for every photo found; says which are missing. `--merge` first rebuilds labels.json
+from the labellers' files in benchmarks/real_dev/parts/ (recording each photo's sha256).
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import io
+import json
+import os
+import shutil
+import sys
+import urllib.request
+from pathlib import Path
+
+from bike8d.atomic import write_json_atomic
+from bike8d.data.coco import ANNOTATIONS, CATEGORY
+from bike8d.kinematics.keypoints import NAMES
+
+ROOT = Path(__file__).resolve().parent.parent / "benchmarks" / "real_dev"
+LABELS = ROOT / "labels.json"
+
+
+def sha256(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def find(name: str, dirs: list[Path]) -> Path | None:
+    for d in [ROOT / "images", *dirs]:
+        if (d / name).is_file():
+            return d / name
+    return None
+
+
+def merge(dirs: list[Path]) -> None:
+    photos = []
+    for part in sorted((ROOT / "parts").glob("*.json")):
+        for p in json.loads(part.read_text()):
+            f = find(p["file_name"], dirs)
+            if f is None:
+                sys.exit(f"{part}: {p['file_name']}: no such image in {ROOT / 'images'} or {dirs}")
+            p["sha256"] = sha256(f)
+            photos.append(p)
+    seen = {}
+    for p in photos:
+        if p["sha256"] in seen:
+            sys.exit(f"{p['file_name']} is the same photo as {seen[p['sha256']]}")
+        seen[p["sha256"]] = p["file_name"]
+    LABELS.write_text(json.dumps(photos, indent=1) + "\n")
+    print(f"{LABELS}: {len(photos)} photos, {sum(len(p['bicycles']) for p in photos)} bicycles")
+
+
+def fetch(p: dict, dest: Path) -> bool:
+    """The photo from its source URL, stored the way it was labelled (scale, JPEG q90). False when offline."""
+    s = p["source"]
+    url = f"https://raw.githubusercontent.com/{s['repo']}/{s['commit']}/{s['path']}"
+    try:
+        data = urllib.request.urlopen(url, timeout=30).read()
+    except OSError:
+        return False
+    from PIL import Image, ImageOps
+
+    im = ImageOps.exif_transpose(Image.open(io.BytesIO(data))).convert("RGB")
+    if p.get("scale", 1.0) != 1.0:
+        im = im.resize((p["width"], p["height"]), Image.LANCZOS)
+    im.save(dest, quality=90)
+    return True
+
+
+def coco(photos: list[dict], present: set[str]) -> dict:
+    images, anns = [], []
+    for i, p in enumerate(photos, 1):
+        if p["file_name"] not in present:
+            continue
+        src = p["source"]
+        images.append(
+            {
+                "id": i,
+                "file_name": p["file_name"],
+                "width": p["width"],
+                "height": p["height"],
+                "source": src["url"],
+                "licence": src["licence"],
+                "author": src.get("author"),
+                "scene": p.get("scene"),
+            }
+        )
+        for b in p["bicycles"]:
+            kp = [v for n in NAMES for v in (b["keypoints"][n] if b["keypoints"][n][2] else [0, 0, 0])]
+            box = b["bbox_cyclist"] if b.get("bbox_cyclist") else b["bbox_bicycle"]
+            anns.append(
+                {
+                    "id": len(anns) + 1,
+                    "image_id": i,
+                    "category_id": 1,
+                    "bbox": box,
+                    "bbox_bicycle": b["bbox_bicycle"],
+                    "area": box[2] * box[3],
+                    "iscrowd": 0,
+                    "num_keypoints": sum(1 for n in NAMES if b["keypoints"][n][2] > 0),
+                    "keypoints": kp,
+                    "view": b["view"],
+                    "heading_deg": b["heading_deg"],
+                    "rider": b["rider"],
+                    "bike_type": b.get("bike_type"),
+                    "split": "val",
+                }
+            )
+    return {
+        "info": {"description": "bike8d real-photo dev set (labelled by eye)"},
+        "images": images,
+        "annotations": anns,
+        "categories": [CATEGORY],
+    }
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--out", default=os.path.expanduser("~/.cache/bike8d/real_dev"))
+    ap.add_argument("--images", action="append", default=[], help="folder with local copies of the photos")
+    ap.add_argument("--merge", action="store_true", help="rebuild labels.json from parts/ first")
+    ap.add_argument("--no-fetch", action="store_true", help="never download")
+    args = ap.parse_args()
+    dirs = [Path(d) for d in args.images]
+    if args.merge:
+        merge(dirs)
+    photos = json.loads(LABELS.read_text())
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    present, missing = set(), []
+    for p in photos:
+        dest = out / p["file_name"]
+        if not (dest.is_file() and sha256(dest) == p["sha256"]):
+            src = find(p["file_name"], dirs)
+            if src is not None:
+                shutil.copyfile(src, dest)
+            elif args.no_fetch or not fetch(p, dest):
+                missing.append(p["file_name"])
+                continue
+        if sha256(dest) != p["sha256"]:
+            dest.unlink()
+            sys.exit(f"{p['file_name']}: sha256 differs from labels.json (not the labelled photo)")
+        present.add(p["file_name"])
+    doc = coco(photos, present)
+    write_json_atomic(out / ANNOTATIONS, doc)
+    n_b = len(doc["annotations"])
+    print(
+        f"{out}: {len(present)} of {len(photos)} photos, {n_b} bicycles"
+        + (
+            f"; missing (licence keeps them out of the repository, no local copy, offline): {missing}"
+            if missing
+            else ""
+        )
+    )
+
+
+if __name__ == "__main__":
+    main()
