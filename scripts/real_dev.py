@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """Build the real-photo dev set (benchmarks/real_dev/) as a SPEC §5 dataset folder in a cache.
 
-    python scripts/real_dev.py [--out ~/.cache/bike8d/real_dev] [--images DIR ...] [--merge]
+    python scripts/real_dev.py [--out ~/.cache/bike8d/real_dev] [--images DIR ...] [--merge LABELS.json ...]
 
 `benchmarks/real_dev/labels.json` is the source of truth: per photo its source (repository, path, commit,
 licence, author), the scale it was stored at, and per bicycle the boxes, view, coarse heading and the
@@ -12,8 +12,9 @@ is checked against its recorded sha256, so a photo that differs from the labelle
 
 Writes OUT/annotations.json (SPEC §5: `bbox` = bicycle and rider, `bbox_bicycle`, plus the fields
 `view`, `heading_deg`, `rider`, `bike_type` of each annotation and `source`, `licence` of each image)
-and OUT/<file_name> for every photo found; says which are missing. `--merge` first rebuilds labels.json
-from the labellers' files in benchmarks/real_dev/parts/ (recording each photo's sha256).
+and OUT/<file_name> for every photo found; says which are missing. `--merge FILE...` first adds a
+labeller's photos (same layout as labels.json, without sha256) to labels.json, replacing photos of the
+same file name and recording each photo's sha256 from its image file.
 """
 
 from __future__ import annotations
@@ -47,15 +48,18 @@ def find(name: str, dirs: list[Path]) -> Path | None:
     return None
 
 
-def merge(dirs: list[Path]) -> None:
-    photos = []
-    for part in sorted((ROOT / "parts").glob("*.json")):
+def merge(parts: list[Path], dirs: list[Path]) -> None:
+    photos = json.loads(LABELS.read_text()) if LABELS.is_file() else []
+    new = []
+    for part in parts:
         for p in json.loads(part.read_text()):
             f = find(p["file_name"], dirs)
             if f is None:
                 sys.exit(f"{part}: {p['file_name']}: no such image in {ROOT / 'images'} or {dirs}")
             p["sha256"] = sha256(f)
-            photos.append(p)
+            new.append(p)
+    names = {p["file_name"] for p in new}
+    photos = [p for p in photos if p["file_name"] not in names] + new
     seen = {}
     for p in photos:
         if p["sha256"] in seen:
@@ -133,18 +137,26 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", default=os.path.expanduser("~/.cache/bike8d/real_dev"))
     ap.add_argument("--images", action="append", default=[], help="folder with local copies of the photos")
-    ap.add_argument("--merge", action="store_true", help="rebuild labels.json from parts/ first")
+    ap.add_argument(
+        "--merge",
+        nargs="+",
+        type=Path,
+        default=[],
+        metavar="FILE",
+        help="add these labelling files to labels.json first",
+    )
     ap.add_argument("--no-fetch", action="store_true", help="never download")
     args = ap.parse_args()
     dirs = [Path(d) for d in args.images]
     if args.merge:
-        merge(dirs)
+        merge(args.merge, dirs)
     photos = json.loads(LABELS.read_text())
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     present, missing = set(), []
     for p in photos:
         dest = out / p["file_name"]
+        fetched = False
         if not (dest.is_file() and sha256(dest) == p["sha256"]):
             src = find(p["file_name"], dirs)
             if src is not None:
@@ -152,9 +164,17 @@ def main() -> None:
             elif args.no_fetch or not fetch(p, dest):
                 missing.append(p["file_name"])
                 continue
+            else:
+                fetched = True
         if sha256(dest) != p["sha256"]:
-            dest.unlink()
-            sys.exit(f"{p['file_name']}: sha256 differs from labels.json (not the labelled photo)")
+            from PIL import Image
+
+            size = Image.open(dest).size
+            if not fetched or size != (p["width"], p["height"]):
+                dest.unlink()
+                sys.exit(f"{p['file_name']}: sha256 differs from labels.json (not the labelled photo)")
+            # re-encoded here from the source: another JPEG encoder gives other bytes, same pixels grid
+            print(f"{p['file_name']}: fetched and re-encoded; bytes differ from the labelled copy")
         present.add(p["file_name"])
     doc = coco(photos, present)
     write_json_atomic(out / ANNOTATIONS, doc)

@@ -1,0 +1,98 @@
+"""The real-photo dev set (benchmarks/real_dev/) and its benchmark's scoring."""
+
+import importlib.util
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from bike8d.data.coco import load_dataset
+from bike8d.kinematics.keypoints import NAMES
+
+ROOT = Path(__file__).resolve().parent.parent
+LABELS = json.loads((ROOT / "benchmarks" / "real_dev" / "labels.json").read_text())
+VIEWS = {"side", "three_quarter", "front", "rear"}
+
+
+def test_labels_complete_and_plausible():
+    assert len(LABELS) >= 25 and sum(len(p["bicycles"]) for p in LABELS) >= 40
+    views = {b["view"] for p in LABELS for b in p["bicycles"]}
+    assert views == VIEWS
+    assert {b["rider"] for p in LABELS for b in p["bicycles"]} == {True, False}
+    for p in LABELS:
+        src = p["source"]
+        assert src["repo"].count("/") == 1 and len(src["commit"]) == 40 and src["path"] and src["licence"]
+        assert len(p["sha256"]) == 64
+        for b in p["bicycles"]:
+            assert list(b["keypoints"]) == list(NAMES), p["file_name"]
+            assert -180 <= b["heading_deg"] <= 180 and b["view"] in VIEWS
+            x, y, w, h = b["bbox_bicycle"]
+            assert (
+                w > 0
+                and h > 0
+                and x >= -1
+                and y >= -1
+                and x + w <= p["width"] + 1
+                and y + h <= p["height"] + 1
+            )
+            if b["bbox_cyclist"]:
+                cx, cy, cw, ch = b["bbox_cyclist"]
+                assert (
+                    cx <= x + 1 and cy <= y + 1 and cx + cw >= x + w - 1 and cy + ch >= y + h - 1
+                )  # covers it
+            k = np.array(list(b["keypoints"].values()), float)
+            on = k[:, 2] > 0
+            assert on.sum() >= 5, p["file_name"]
+            assert (
+                (k[on, 0] >= 0).all() and (k[on, 0] <= p["width"]).all() and (k[on, 1] <= p["height"]).all()
+            )
+            front, rear = k[2], k[10]  # the front wheel lies on the side the heading points to
+            if front[2] and rear[2] and abs(np.cos(np.radians(b["heading_deg"]))) > 0.5:
+                assert np.sign(front[0] - rear[0]) == np.sign(np.cos(np.radians(b["heading_deg"]))), p[
+                    "file_name"
+                ]
+
+
+def test_committed_photos_build_a_spec_dataset(tmp_path):
+    committed = [p for p in LABELS if p["committed"]]
+    assert committed, "no photo of the dev set is committed"
+    out = tmp_path / "dev"
+    r = subprocess.run(
+        [sys.executable, str(ROOT / "scripts" / "real_dev.py"), "--out", str(out), "--no-fetch"],
+        capture_output=True,
+        text=True,
+    )
+    assert r.returncode == 0, r.stderr
+    assert f"{len(committed)} of {len(LABELS)} photos" in r.stdout
+    ds = load_dataset(str(out))  # bike8d's own SPEC §5 reader accepts it
+    assert len(ds) == sum(len(p["bicycles"]) for p in committed)
+    assert all(s.bbox_bicycle is not None for s in ds.samples)
+
+
+@pytest.fixture(scope="module")
+def bench():
+    spec = importlib.util.spec_from_file_location("real_photos", ROOT / "benchmarks" / "real_photos.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_benchmark_scoring_known_values(bench):
+    kp = [[100.0, 100.0, 2]] * 11
+    anns = [
+        {"heading_deg": 10, "view": "side", "keypoints": sum(kp, []), "bbox_bicycle": [0, 0, 200, 100]},
+        {"heading_deg": 90, "view": "front", "keypoints": sum(kp, []), "bbox_bicycle": [0, 0, 100, 50]},
+    ]
+    preds = [
+        {"heading_deg": -170, "keypoints_2d": [[100.0, 115.0]] * 11, "keypoints_3d": [[0, 0, 0]] * 11},
+        {"heading_deg": 60, "keypoints_2d": [[100.0, 115.0]] * 11, "keypoints_3d": [[0, 0, 0]] * 11},
+    ]
+    m = bench.score(preds, anns, [np.eye(3)] * 2)
+    assert m["facing_side_correct"] == [0, 1]  # 10 vs -170: the wrong side
+    assert m["front_rear_correct"] == [1, 1]  # 90 vs 60: both towards the camera
+    assert m["heading_error_median"] == pytest.approx(105.0)  # median of 180 and 30
+    # 15 px off: within 0.1 of a 200 px side, not of a 100 px side; within 0.2 of both
+    assert m["pck0.1_net"] == pytest.approx(0.5) and m["pck0.2_net"] == pytest.approx(1.0)
