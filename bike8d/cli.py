@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import os
 import sys
 
 from bike8d.errors import Bike8dError
@@ -79,7 +80,8 @@ def _predict(args):
     )
     summary = predict_photos(args.paths, args.out, opts)
     n = sum(im["boxes"] for im in summary["images"])
-    print(f"predicted {n} bicycle(s) in {len(summary['images'])} photo(s): {args.out}/predictions.json")
+    preds = os.path.join(args.out, "predictions.json")
+    print(f"predicted {n} bicycle(s) in {len(summary['images'])} photo(s): {preds}")
     for path in summary["pictures"]:
         print(f"wrote {path}")
 

@@ -72,8 +72,9 @@ def test_predicts_held_out_renders(held_out):
         uv = project(np.asarray(p["keypoints_3d"]), s.K, s.C)
         m = s.keypoints[:, 2] > 0
         kp += list(np.linalg.norm(uv - s.keypoints[:, :2], axis=1)[m] / max(s.bbox[2:]))
-    # Trivial predictor (domain centres) on this task: yaw ~90 deg, t_z ~1.7 m, t_x ~0.5 m.
-    assert np.median(yaw) < 20, yaw
-    assert np.median(tz) < 0.6, tz
-    assert np.median(tx) < 0.1, tx
-    assert np.median(kp) < 0.05, np.median(kp)
+    # Shipped model when made (12 frames, this seed): medians 1.4 deg, 0.27 m, 0.022 m, 0.016 box sides.
+    # Trivial predictor (domain centres): yaw ~90 deg, t_z ~1.7 m, t_x ~0.5 m.
+    assert np.median(yaw) < 10, yaw
+    assert np.median(tz) < 0.5, tz
+    assert np.median(tx) < 0.06, tx
+    assert np.median(kp) < 0.04, np.median(kp)

@@ -101,7 +101,7 @@ def overlay(rgb: np.ndarray, preds: list[dict], K: np.ndarray, canonicals: list[
                 _arrow(d, a, b, (255, 0, 200), lw + 1)
         pose = p["pose8d"]
         text = (f"#{i} heading {p.get('heading_deg', 0):.0f}°  steer {pose['theta_s']:.0f}°  "
-                f"crank {pose['theta_p']:.0f}°  z {pose['t_z'] - C[2]:.1f} m")
+                f"crank {pose['theta_p']:.0f}°  depth {pose['t_z'] - C[2]:.1f} m")
         tx, ty = x, max(0, y - font.size - 6)
         bb = d.textbbox((tx, ty), text, font=font)
         d.rectangle([bb[0] - 2, bb[1] - 2, bb[2] + 2, bb[3] + 2], fill=(0, 0, 0))
@@ -161,7 +161,8 @@ def birds_eye(preds: list[dict], K: np.ndarray, width: int, canonicals: list[np.
         _arrow(d, to_px(g), to_px(g + HEADING_LENGTH * 1.5 * h), col, 2)
         c = hull.mean(0)
         d.text((c[0] + 8, c[1] - 8), f"#{i}", fill=col, font=font)
-    d.text((6, 6), "bird's-eye (ground plane)", fill=(200, 200, 200), font=font)
+    d.text((6, 6), f"bird's-eye: ground plane, rings every {step} m, arrows = heading", fill=(200, 200, 200),
+           font=font)
     return img
 
 
