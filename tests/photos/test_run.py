@@ -30,35 +30,18 @@ FIELDS = {
 }
 
 
+# The default's heads (heatmaps, axial pairs, the test-time fit) on a tiny network.
+MODEL = {**TINY_MODEL, "keypoint_head": "heatmap", "keypoint_pairs": "axial", "fit_articulation": ["theta_p"],
+         "fit_pose": True}
+
+
 @pytest.fixture(scope="module")
 def tiny_model(tmp_path_factory):
     torch.manual_seed(0)
-    mc = update(
-        NetworkConfig(),
-        {
-            **TINY_MODEL,
-            "keypoint_head": "heatmap",
-            "keypoint_pairs": "axial",
-            "fit_articulation": ["theta_p"],
-            "fit_pose": True,
-        },
-        "test",
-    )
-    net = build_network(mc, torch.tensor(BASE_KEYPOINTS, dtype=torch.float32))
+    kappa_mu = torch.tensor(BASE_KEYPOINTS, dtype=torch.float32)
+    net = build_network(update(NetworkConfig(), MODEL, "test"), kappa_mu)
     path = tmp_path_factory.mktemp("model") / "tiny.safetensors"
-    save_checkpoint(
-        path,
-        net,
-        {
-            "model": {
-                **TINY_MODEL,
-                "keypoint_head": "heatmap",
-                "keypoint_pairs": "axial",
-                "fit_articulation": ["theta_p"],
-                "fit_pose": True,
-            }
-        },
-    )
+    save_checkpoint(path, net, {"model": MODEL})
     return path
 
 
