@@ -19,7 +19,7 @@ from bike8d.geometry.camera import DEFAULT_C, Camera
 from bike8d.geometry.crop import box_info, denormalise_crop, uncrop_points, warp_crop
 from bike8d.geometry.rotation import euler_xyz_to_matrix
 from bike8d.kinematics.articulation import heading, heading_deg, repose
-from bike8d.kinematics.pose import ROTATION, TRANSLATION, pose_to_dict
+from bike8d.kinematics.pose import ROTATION, TRANSLATION, pose_from_dict, pose_to_dict
 from bike8d.model.checkpoint import default_weights, load_model
 
 log = logging.getLogger(__name__)
@@ -80,7 +80,7 @@ def pose_camera(pose8d: dict, C: np.ndarray, R_c: np.ndarray | None = None) -> d
     """SPEC §6 `pose_camera`: the body's rotation and the ground keypoint in camera coordinates,
     `R_c R` and `R_c (T - C)` (R_c: world -> camera, identity for the SPEC camera)."""
     R_c = np.eye(3) if R_c is None else np.asarray(R_c, float)
-    pose = np.array(list(pose8d.values()))
+    pose = pose_from_dict(pose8d)
     R = euler_xyz_to_matrix(pose[list(ROTATION)])
     T = pose[list(TRANSLATION)]
     return {"R": (R_c @ R).tolist(), "t": (R_c @ (T - C)).tolist()}
@@ -181,7 +181,7 @@ class Predictor:
         kc = out["canonical"].double().cpu().numpy()
         for p, k, (_, _, Kt, K, _) in zip(preds, kc, rows):
             if not np.allclose(K, Kt):
-                pose = np.array(list(p["pose8d"].values()))
+                pose = pose_from_dict(p["pose8d"])
                 pose[list(TRANSLATION)] = retarget_translation(pose[None, list(TRANSLATION)], Kt, K)[0]
                 p["pose8d"] = pose_to_dict(pose)
                 p["keypoints_3d"] = np.asarray(repose(k, pose)).tolist()

@@ -29,7 +29,6 @@ class Box:
     xywh: tuple[float, float, float, float]
     score: float | None = None
     kind: str = "cyclist"
-    image_id: int | None = None  # from a COCO dataset
 
 
 @dataclass
@@ -101,7 +100,7 @@ def merge_cyclists(bicycles: list[Box], persons: list[Box], min_overlap: float =
             x0, y0 = min(bx, px), min(by, py)
             x1, y1 = max(bx + bw, px + pw), max(by + bh, py + ph)
             xywh = (x0, y0, x1 - x0, y1 - y0)
-        out.append(Box(xywh=xywh, score=b.score, kind="cyclist", image_id=b.image_id))
+        out.append(Box(xywh=xywh, score=b.score, kind="cyclist"))
     return out
 
 
@@ -147,7 +146,7 @@ def _from_dataset(doc: dict, path: str, box_kind: str) -> Detections:
         det.boxes.setdefault(_norm(file_name), [])
     for image_id, bbox, bbox_bicycle in boxes:
         xywh = bbox_bicycle if box_kind == "bicycle" and bbox_bicycle is not None else bbox
-        det.boxes[_norm(images[image_id][0])].append(Box(xywh=tuple(xywh), kind=box_kind, image_id=image_id))
+        det.boxes[_norm(images[image_id][0])].append(Box(xywh=tuple(xywh), kind=box_kind))
     return det
 
 

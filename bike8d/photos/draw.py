@@ -29,7 +29,7 @@ from bike8d.kinematics.keypoints import (
     SKELETON,
     STEERING_AXIS_1,
 )
-from bike8d.kinematics.pose import ROTATION, TRANSLATION
+from bike8d.kinematics.pose import ROTATION, TRANSLATION, pose_from_dict
 
 MAX_SIDE = 1280
 HEADING_LENGTH = 1.2  # m, the arrow on the ground
@@ -49,7 +49,7 @@ def box3d_from_canonical(kc: np.ndarray) -> dict:
 
 
 def posed_box_corners(pred: dict, kc: np.ndarray) -> np.ndarray:
-    pose = np.array(list(pred["pose8d"].values()))
+    pose = pose_from_dict(pred["pose8d"])
     R = euler_xyz_to_matrix(pose[list(ROTATION)])
     b = box3d_from_canonical(kc)
     return box_corners(make_box(b["min"], b["max"], R, pose[list(TRANSLATION)]))

@@ -25,6 +25,7 @@ from tqdm import tqdm
 from bike8d.atomic import atomic_path, write_json_atomic
 from bike8d.errors import Bike8dError
 from bike8d.photos.boxes import BOX_KINDS, Box, Detections, check_box, read_detections
+from bike8d.photos.draw import picture
 from bike8d.photos.images import camera_for, list_images, load_image
 from bike8d.predictor import Predictor
 
@@ -69,15 +70,15 @@ def _picture_name(name: str) -> str:
 class _Run:
     def __init__(self, predictor: Predictor, out: Path, opts: PredictOptions):
         self.predictor, self.out, self.opts = predictor, out, opts
-        self.pending: list[tuple] = []  # (name, photo, K, camera source, boxes)
+        self.pending: list[tuple] = []  # (image id, name, photo, K, camera source, boxes)
         self.n_boxes = 0
         self.predictions: list[dict] = []
         self.images: list[dict] = []
         self.errors: list[str] = []
         self.pictures: list[str] = []
 
-    def add(self, name, photo, K, source: str, boxes: list[Box]) -> None:
-        self.pending.append((name, photo, K, source, boxes))
+    def add(self, image_id: int, name, photo, K, source: str, boxes: list[Box]) -> None:
+        self.pending.append((image_id, name, photo, K, source, boxes))
         self.n_boxes += len(boxes)
         if self.n_boxes >= self.opts.batch_size:
             self.flush()
@@ -85,21 +86,18 @@ class _Run:
     def flush(self) -> None:
         if not self.pending:
             return
-        items = [(ph.rgb, [b.xywh for b in bx], K, bx[0].image_id if bx and bx[0].image_id is not None
-                  else len(self.images) + i + 1) for i, (_, ph, K, _, bx) in enumerate(self.pending)]
+        items = [(ph.rgb, [b.xywh for b in bx], K, iid) for iid, _, ph, K, _, bx in self.pending]
         results = self.predictor.predict_many(items)
-        for (name, photo, K, source, boxes), preds, item in zip(self.pending, results, items):
+        for (iid, name, photo, K, source, boxes), preds in zip(self.pending, results):
             for p, b in zip(preds, boxes):
                 p["file_name"] = name
                 p["score"] = b.score
                 p["box_kind"] = b.kind
             self.predictions += preds
-            entry = {"id": item[3], "file_name": name, "width": photo.width, "height": photo.height,
+            entry = {"id": iid, "file_name": name, "width": photo.width, "height": photo.height,
                      "camera": {"K": np.asarray(K).tolist()}, "camera_source": source,
                      "boxes": len(boxes)}
             if self.opts.vis:
-                from bike8d.photos.draw import picture  # matplotlib-free, but only when drawing
-
                 pic = picture(photo.rgb, preds, np.asarray(K), [np.asarray(p["keypoints_3d_canonical"])
                                                                   for p in preds])
                 path = self.out / _picture_name(name)
@@ -152,8 +150,9 @@ def predict_photos(paths: list[str], out: str | os.PathLike, opts: PredictOption
         missing = sorted(set(n for n, b in detections.boxes.items() if b) - set(names.values()))
         for n in missing:
             run.errors.append(f"--detections {opts.detections}: file_name {n!r} is not among the photos")
-    for path in tqdm(images, desc="predict", unit="photo", disable=len(images) < 2):
+    for n, path in enumerate(tqdm(images, desc="predict", unit="photo", disable=len(images) < 2), 1):
         name = names[path]
+        image_id = detections.image_ids.get(name, n) if detections is not None else n
         try:
             photo = load_image(path)
             if opts.boxes:
@@ -174,7 +173,7 @@ def predict_photos(paths: list[str], out: str | os.PathLike, opts: PredictOption
             run.errors.append(str(e))
             continue
         log.info("%s: %d box(es), camera K from %s (fx %.0f px)", name, len(boxes), source, K[0, 0])
-        run.add(name, photo, K, source, boxes)
+        run.add(image_id, name, photo, K, source, boxes)
     run.flush()
     write_json_atomic(out / "predictions.json", run.predictions)
     summary = {"model": predictor.meta.get("path"), "box_source": ["--box", "--detections", "--detector"][

@@ -86,7 +86,7 @@ def test_dataset_layout_takes_the_box_kind(tmp_path):
     cyc = bx.read_detections(tmp_path / "annotations.json", "cyclist")
     bik = bx.read_detections(tmp_path / "annotations.json", "bicycle")
     assert cyc.boxes["x.jpg"][0].xywh == (5, 1, 50, 70) and bik.boxes["x.jpg"][0].xywh == (5, 30, 50, 40)
-    assert cyc.boxes["x.jpg"][0].image_id == 7 and cyc.boxes["y.jpg"] == [] and cyc.image_ids["y.jpg"] == 8
+    assert cyc.image_ids["x.jpg"] == 7 and cyc.boxes["y.jpg"] == [] and cyc.image_ids["y.jpg"] == 8
 
 
 @pytest.mark.parametrize(

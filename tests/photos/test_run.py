@@ -31,8 +31,13 @@ FIELDS = {
 
 
 # The default's heads (heatmaps, axial pairs, the test-time fit) on a tiny network.
-MODEL = {**TINY_MODEL, "keypoint_head": "heatmap", "keypoint_pairs": "axial", "fit_articulation": ["theta_p"],
-         "fit_pose": True}
+MODEL = {
+    **TINY_MODEL,
+    "keypoint_head": "heatmap",
+    "keypoint_pairs": "axial",
+    "fit_articulation": ["theta_p"],
+    "fit_pose": True,
+}
 
 
 @pytest.fixture(scope="module")
@@ -158,6 +163,52 @@ def test_folder_detections_file_is_used_by_default(tmp_path, tiny_model):
     out = tmp_path / "o"
     assert main(["predict", str(tmp_path), "--out", str(out), "--model", str(tiny_model), "--no-vis"]) == 0
     assert json.loads((out / "predictions.json").read_text())[0]["bbox"] == [1, 2, 50, 40]
+
+
+def test_a_coco_dataset_gives_its_image_ids(tmp_path, tiny_model):
+    photo(tmp_path / "a.jpg")
+    photo(tmp_path / "b.jpg", seed=2)
+    doc = {
+        "images": [
+            {"id": 40, "file_name": "b.jpg", "width": 160, "height": 120},
+            {"id": 7, "file_name": "a.jpg", "width": 160, "height": 120},
+        ],
+        "annotations": [
+            {
+                "id": 1,
+                "image_id": 40,
+                "category_id": 1,
+                "bbox": [5, 5, 80, 60],
+                "keypoints": [0] * 33,
+                "num_keypoints": 0,
+                "area": 1,
+                "iscrowd": 0,
+            }
+        ],
+        "categories": [{"id": 1, "name": "bicycle"}],
+    }
+    (tmp_path / "annotations.json").write_text(json.dumps(doc))
+    out = tmp_path / "o"
+    assert (
+        main(
+            [
+                "predict",
+                str(tmp_path),
+                "--detections",
+                str(tmp_path / "annotations.json"),
+                "--out",
+                str(out),
+                "--model",
+                str(tiny_model),
+                "--no-vis",
+            ]
+        )
+        == 0
+    )
+    [p] = json.loads((out / "predictions.json").read_text())
+    assert p["image_id"] == 40 and p["file_name"] == "b.jpg"
+    ids = {im["file_name"]: im["id"] for im in json.loads((out / "run.json").read_text())["images"]}
+    assert ids == {"a.jpg": 7, "b.jpg": 40}
 
 
 def test_batching_changes_nothing(tiny_model):
