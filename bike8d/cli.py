@@ -158,15 +158,21 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--out", required=True, help="dataset folder")
     s.add_argument("--num", type=int, default=None, help="number of frames")
     s.add_argument("--seed", type=int, default=0)
-    s.add_argument("--rider-fraction", type=float, default=0.0, help="fraction of frames with a rider")
+    s.add_argument("--rider-fraction", type=float, default=None,
+                   help="fraction of frames with a rider (default 0; --preset wild: 0.5)")
     s.add_argument("--bikes", default=None, help="comma-separated catalogue ids/names (default: all)")
     s.add_argument("--random-bikes", type=int, default=0, help="add this many random bicycles")
-    s.add_argument("--size", type=int, default=512, help="image size in pixels (square)")
+    s.add_argument("--size", type=int, default=512, help="image size in pixels (square; --camera spec)")
+    s.add_argument("--camera", choices=["spec", "random"], default=None,
+                   help="spec: the paper's camera (default); random: one drawn per frame (docs/data.md)")
+    s.add_argument("--random-camera-fraction", type=float, default=None,
+                   help="with --camera random: the fraction of frames drawn so, the rest spec (default 1)")
     s.add_argument("--workers", type=int, default=1, help="rendering processes")
     s.add_argument("--shard", default=None, help="I/N: render only shard I of N (merge later)")
     s.add_argument("--split-by", choices=["random", "bike"], default="random")
     s.add_argument("--val-fraction", type=float, default=0.25)
-    s.add_argument("--preset", choices=["paper"], default=None, help="the paper's recipe")
+    s.add_argument("--preset", choices=["paper", "wild"], default=None,
+                   help="paper: the paper's recipe; wild: random cameras, half with riders (docs/data.md)")
     s.add_argument("--overwrite", action="store_true", help="replace a non-resumable output folder")
     s.add_argument("--merge", action="store_true", help="merge finished shards in --out")
     s.set_defaults(fn=_synth)

@@ -54,7 +54,7 @@ def _tile(sample) -> Image.Image:
         h3 = np.array([h3[0], 0.0, h3[2]])
         h3 /= max(np.linalg.norm(h3), 1e-9)
         g = sample.keypoints_3d[GROUND]
-        uv = (project(np.stack([g, g + HEADING_LENGTH * h3]), sample.K, sample.C) - o) * s  # (2, 2)
+        uv = (project(np.stack([g, g + HEADING_LENGTH * h3]), sample.K, sample.C, sample.R) - o) * s  # (2, 2)
         _arrow(d, uv[0], uv[1], HEADING_COLOUR)
     r = 3
     for u, v, vis in kp:

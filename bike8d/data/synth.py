@@ -7,11 +7,20 @@ Layout of an output folder::
     OUT/frames/000123.json  frame 123's image and annotation entries (written after its PNG)
     OUT/annotations.json    the COCO file, assembled atomically once every frame exists
 
-Frame i's bicycle, rider, pose, lighting and split come from an RNG seeded by (seed, i) only, so the
-same settings give identical frames whatever --workers and --shard; shards write disjoint frames
+Frame i's bicycle, rider, pose, lighting, camera and split come from an RNG seeded by (seed, i) only, so
+the same settings give identical frames whatever --workers and --shard; shards write disjoint frames
 (i % N == I) into the same folder and the last one to finish (or `--merge`) writes annotations.json.
 A frame counts as done when its JSON exists; both files are written atomically, so an interrupted run
 resumes by rendering exactly the missing frames.
+
+Cameras: `--camera spec` (default) renders every frame through the paper's camera at --size;
+`--camera random` draws one per frame (data.cameras: size, field of view, height, pitch, roll,
+distance, placement), for a fraction `--random-camera-fraction` of the frames (the others keep the
+paper's camera). Each image records its `camera {K, C, R}` (SPEC §5).
+
+Speed: a frame is rendered on the main thread while a writer thread encodes the previous frame's PNG
+and writes its files (zlib and the file system release the GIL), and only the pixels around the
+bicycle are rasterised (render.renderer); see benchmarks/synth_speed.py.
 """
 
 from __future__ import annotations
@@ -34,7 +43,7 @@ from bike8d.kinematics.pose import PARAMS, PERIODIC, pose_to_dict, sample_unifor
 
 log = logging.getLogger(__name__)
 
-GENERATOR_VERSION = 1  # bump when a code change alters the frames a setting produces
+GENERATOR_VERSION = 2  # bump when a code change alters the frames a setting produces (2: bbox_bicycle)
 SETTINGS = "synth.json"
 IMAGES = "images"
 FRAMES = "frames"
@@ -53,8 +62,16 @@ PAPER_TOTAL = PAPER_BIKES * PAPER_POSES_PER_BIKE + PAPER_CYCLISTS_TRAIN + PAPER_
 POSE_DECIMALS = 6  # poses are rounded before rendering, so the stored pose is exactly the rendered one
 MAX_POSE_TRIES = 20  # redraw a pose (same frame RNG) until the bicycle is in view
 MIN_KEYPOINTS_INSIDE = 8  # "in view": this many keypoints inside the image and a non-empty foreground
+MIN_BOX_PX = 32  # random cameras: the bicycle's box side at least this many pixels (KITTI counts 25 px and up)
 GOLDEN = (math.sqrt(5.0) - 1.0) / 2.0  # low-discrepancy split sequence
 PNG_COMPRESS_LEVEL = 3
+WRITE_QUEUE = 2  # frames rendered but not yet stored, at most
+CAMERAS = ("spec", "random")
+PRESETS = ("paper", "wild")
+# --preset wild: cyclists and bare bicycles through random cameras, a fifth through the paper's camera
+# (so the fixed-camera benchmarks stay in the training distribution).
+WILD = {"camera": "random", "random_camera_fraction": 0.8, "rider_fraction": 0.5}
+WILD_NUM = 20000  # frames of --preset wild without --num
 
 
 @dataclass(frozen=True)
@@ -72,7 +89,9 @@ class SynthConfig:
     shard: tuple[int, int] = (0, 1)  # render frames with i % N == I
     split_by: str = "random"  # "random": val_fraction of frames; "bike": hold out whole bicycles
     val_fraction: float = 0.25
-    preset: str | None = None  # "paper"
+    preset: str | None = None  # "paper" or "wild" (PRESETS)
+    camera: str = "spec"  # "spec" (the paper's camera) or "random" (data.cameras)
+    random_camera_fraction: float = 1.0  # with camera "random": the fraction of frames drawn so
     overwrite: bool = False  # replace a foreign/different output folder (bike8d files only)
     merge: bool = False  # only assemble annotations.json from the frames present
     samples: int = 4  # MSAA samples
@@ -90,10 +109,15 @@ class SynthConfig:
                 raise Bike8dError(f"--shard: need 0 <= I < N, got {args.shard!r}")
             shard = (i, n)
         bikes = tuple(s.strip() for s in args.bikes.split(",") if s.strip()) if args.bikes else None
-        cfg = cls(out=args.out, num=args.num, seed=args.seed, rider_fraction=args.rider_fraction, bikes=bikes,
+        extra = {}
+        if args.preset == "wild":  # the preset's settings, unless given
+            extra = {k: v for k, v in WILD.items() if getattr(args, k, None) is None}
+        given = {k: getattr(args, k) for k in ("rider_fraction", "camera", "random_camera_fraction")
+                 if getattr(args, k, None) is not None}
+        cfg = cls(out=args.out, num=args.num, seed=args.seed, bikes=bikes,
                   random_bikes=args.random_bikes, size=args.size, workers=args.workers, shard=shard,
                   split_by=args.split_by, val_fraction=args.val_fraction, preset=args.preset,
-                  overwrite=args.overwrite, merge=args.merge)
+                  overwrite=args.overwrite, merge=args.merge, **{**extra, **given})
         cfg.validate()
         return cfg
 
@@ -114,12 +138,21 @@ class SynthConfig:
             raise Bike8dError(f"--random-bikes: must be >= 0, got {self.random_bikes}")
         if self.split_by not in ("random", "bike"):
             raise Bike8dError(f"--split-by: 'random' or 'bike', got {self.split_by!r}")
+        if self.preset not in (None, *PRESETS):
+            raise Bike8dError(f"--preset: one of {list(PRESETS)}, got {self.preset!r}")
+        if self.camera not in CAMERAS:
+            raise Bike8dError(f"--camera: one of {list(CAMERAS)}, got {self.camera!r}")
+        if not 0.0 <= self.random_camera_fraction <= 1.0:
+            raise Bike8dError(f"--random-camera-fraction: must be in [0, 1], got {self.random_camera_fraction}")
+        if self.preset == "paper" and self.camera != "spec":
+            raise Bike8dError("--preset paper renders through the paper's camera; leave out --camera")
 
     def content(self) -> dict:
         """The settings that determine every frame (stored in synth.json, compared on resume)."""
         names = resolve_bikes(self.bikes, self.random_bikes, self.seed, paper=self.preset == "paper")
         plan = _preset_groups(self.num) if self.preset == "paper" else None
-        num = plan[0] * len(names) + plan[1] + plan[2] if plan else self.num
+        num = plan[0] * len(names) + plan[1] + plan[2] if plan else (self.num or WILD_NUM)
+        camera = {"camera": self.camera, "random_camera_fraction": float(self.random_camera_fraction)}
         return {
             "generator": GENERATOR_VERSION,
             "code": code_digest(),
@@ -134,6 +167,7 @@ class SynthConfig:
             "val_fraction": float(self.val_fraction),
             "preset": self.preset,
             "preset_groups": list(plan) if plan else None,
+            **(camera if self.camera != "spec" else {}),
         }
 
 
@@ -295,6 +329,13 @@ def _r(x, nd: int):
     return np.round(np.asarray(x, float), nd).tolist()
 
 
+def _random_camera(plan: FramePlan, content: dict) -> bool:
+    """Whether frame `plan` gets a random camera (one draw, only when the settings ask for them)."""
+    if content.get("camera", "spec") != "random":
+        return False
+    return bool(plan.rng.random() < content["random_camera_fraction"])
+
+
 def render_frame(scene, content: dict, index: int) -> tuple[dict, dict, np.ndarray]:
     """Render frame `index`: (COCO image entry, annotation entry, RGBA (H, W, 4) uint8)."""
     from bike8d.render.lighting import sample_lighting
@@ -303,28 +344,40 @@ def render_frame(scene, content: dict, index: int) -> tuple[dict, dict, np.ndarr
     bicycle = load_bicycle(plan.bike)
     rider = load_rider(plan.rider) if plan.rider else None
     lighting = sample_lighting(plan.rng)
+    random_camera = _random_camera(plan, content)
+    cam = scene.camera
     for _ in range(MAX_POSE_TRIES):
         pose = sample_pose(plan.rng)
+        if random_camera:
+            from bike8d.data.cameras import sample_camera
+            from bike8d.kinematics.articulation import body_transform
+
+            box = bicycle.box3d_canonical
+            M = body_transform(pose)  # (4, 4) body -> world
+            centre = M[:3, :3] @ ((np.asarray(box["min"]) + np.asarray(box["max"])) / 2) + M[:3, 3]
+            cam = sample_camera(plan.rng, centre, ground_y=float(pose[PARAMS.index("t_y")]))
         pieces = None
         if rider is not None:
             from bike8d.assets.rider import mount
 
             pieces = mount(rider, bicycle, pose)
-        frame = scene.render(bicycle, pose, pieces, lighting)
-        if frame.area > 0 and int((frame.keypoints[:, 2] > VIS_OUTSIDE).sum()) >= MIN_KEYPOINTS_INSIDE:
+        frame = scene.render(bicycle, pose, pieces, lighting, cam)
+        if (frame.area > 0 and int((frame.keypoints[:, 2] > VIS_OUTSIDE).sum()) >= MIN_KEYPOINTS_INSIDE
+                and (not random_camera or frame.bbox_bicycle[2:].max() >= MIN_BOX_PX)):
             break
-    cam = scene.camera
     digits = max(6, len(str(content["num"] - 1)))
     image = {"id": index + 1, "file_name": f"{IMAGES}/{index:0{digits}d}.png", "width": cam.width,
-             "height": cam.height, "camera": {"K": _r(cam.K, 9), "C": _r(cam.C, 9)}}
+             "height": cam.height, "camera": cam.to_json(9)}
     kp = frame.keypoints.copy()
     kp[:, :2] = np.round(kp[:, :2], 4)
     kp[:, 2] = np.rint(kp[:, 2])
+    bx, by, bw, bh = frame.bbox
     ann = {
         "id": index + 1,
         "image_id": index + 1,
         "category_id": 1,
         "bbox": _r(frame.bbox, 2),
+        "bbox_bicycle": _r(frame.bbox_bicycle, 2),
         "area": int(frame.area),
         "iscrowd": 0,
         "num_keypoints": int((kp[:, 2] > 0).sum()),
@@ -336,6 +389,7 @@ def render_frame(scene, content: dict, index: int) -> tuple[dict, dict, np.ndarr
         "bike_id": bicycle.name,
         "rider_id": plan.rider,
         "split": plan.split,
+        "truncated": bool(bx <= 0 or by <= 0 or bx + bw >= cam.width or by + bh >= cam.height),
     }
     assert len(ann["keypoints"]) == 3 * NUM_KEYPOINTS
     return image, ann, frame.image.rgba
@@ -354,14 +408,37 @@ def _save_png_atomic(path: str, rgba: np.ndarray) -> None:
         Image.fromarray(rgba, "RGBA").save(tmp, format="PNG", compress_level=PNG_COMPRESS_LEVEL)
 
 
-def write_frame(scene, out: str, content: dict, index: int) -> None:
-    """Render and store frame `index` (PNG first, then its JSON: the JSON marks it done)."""
+def _store(out: str, content: dict, index: int, image: dict, ann: dict, rgba: np.ndarray) -> None:
+    """Write frame `index`'s PNG, then its JSON (the JSON marks it done)."""
     from bike8d.data.coco import write_json_atomic
 
-    image, ann, rgba = render_frame(scene, content, index)
     png, js = _frame_paths(out, content, index)
     _save_png_atomic(png, rgba)
     write_json_atomic(js, {"image": image, "annotation": ann})
+
+
+def write_frame(scene, out: str, content: dict, index: int) -> None:
+    """Render and store frame `index`."""
+    _store(out, content, index, *render_frame(scene, content, index))
+
+
+def write_frames(scene, out: str, content: dict, indices, on_done=None) -> None:
+    """Render frames on this thread while one writer thread stores the previous ones (at most
+    WRITE_QUEUE pending); on_done() after each stored frame. A failed write stops the run with its error."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    pending = []
+    with ThreadPoolExecutor(1, thread_name_prefix="synth-writer") as writer:
+        for i in indices:
+            pending.append(writer.submit(_store, out, content, i, *render_frame(scene, content, i)))
+            while len(pending) > WRITE_QUEUE or (pending and pending[0].done()):
+                pending.pop(0).result()
+                if on_done:
+                    on_done()
+        for f in pending:
+            f.result()
+            if on_done:
+                on_done()
 
 
 # --- workers ---------------------------------------------------------------------------------------
@@ -383,8 +460,7 @@ def _worker_init(out: str, content: dict, pooled: bool = False) -> None:
 
 
 def _worker_run(indices: list[int]) -> int:
-    for i in indices:
-        write_frame(_WORKER["scene"], _WORKER["out"], _WORKER["content"], i)
+    write_frames(_WORKER["scene"], _WORKER["out"], _WORKER["content"], indices)
     return len(indices)
 
 
@@ -513,9 +589,7 @@ def _render_all(out: str, content: dict, todo: list[int], workers: int, progress
     if workers == 1:
         _worker_init(out, content)
         try:
-            for i in todo:
-                write_frame(_WORKER["scene"], out, content, i)
-                bar.update(1)
+            write_frames(_WORKER["scene"], out, content, todo, on_done=lambda: bar.update(1))
         finally:
             _WORKER.pop("scene").release()
     else:

@@ -1,8 +1,9 @@
-"""The pinhole camera (SPEC §1): world X right, Y down, Z forward; camera axes = world axes.
+"""The pinhole camera (SPEC §1): world X right, Y down, Z forward; a camera is {K, C, R}.
 
-    u = fx (X - Cx) / (Z - Cz) + cx,    v = fy (Y - Cy) / (Z - Cz) + cy
+    x_c = R (X - C),    u = fx x_c / z_c + cx,    v = fy y_c / z_c + cy
 
-Pixel coordinates are COCO's: pixel (i, j) covers [i, i+1) x [j, j+1).
+R (world -> camera; camera axes x right, y down, z forward) is the identity for the paper's camera,
+whose axes are the world's. Pixel coordinates are COCO's: pixel (i, j) covers [i, i+1) x [j, j+1).
 """
 
 from __future__ import annotations
@@ -21,12 +22,18 @@ DEFAULT_C = np.array([0.0, -0.75, -12.0])
 
 @dataclass(frozen=True)
 class Camera:
-    """Intrinsics K (3, 3), centre C (3,) in the world, image width and height in pixels."""
+    """Intrinsics K (3, 3), centre C (3,) in the world, rotation R (3, 3) world -> camera, image size."""
 
     K: np.ndarray = field(default_factory=lambda: DEFAULT_K.copy())
     C: np.ndarray = field(default_factory=lambda: DEFAULT_C.copy())
     width: int = DEFAULT_SIZE
     height: int = DEFAULT_SIZE
+    R: np.ndarray = field(default_factory=lambda: np.eye(3))
+
+    @property
+    def axis(self) -> np.ndarray:
+        """The optical axis (camera +z) in the world, (3,)."""
+        return np.asarray(self.R, float)[2]
 
     @classmethod
     def default(cls, width: int = DEFAULT_SIZE, height: int | None = None) -> Camera:
@@ -37,37 +44,68 @@ class Camera:
         K[1] *= height / DEFAULT_SIZE
         return cls(K=K, C=DEFAULT_C.copy(), width=width, height=height)
 
-    def to_json(self) -> dict:
-        return {"K": self.K.tolist(), "C": self.C.tolist()}
+    def to_json(self, digits: int | None = None) -> dict:
+        """SPEC §5 `camera`: K and C, and R only when it is not the identity."""
+        r = (lambda a: np.round(np.asarray(a, float), digits).tolist()) if digits else (lambda a: a.tolist())
+        out = {"K": r(self.K), "C": r(self.C)}
+        if not np.array_equal(np.asarray(self.R, float), np.eye(3)):
+            out["R"] = r(self.R)
+        return out
 
     @classmethod
     def from_json(cls, d: dict, width: int, height: int) -> Camera:
-        return cls(K=np.asarray(d["K"], float), C=np.asarray(d["C"], float), width=width, height=height)
+        R = np.eye(3) if d.get("R") is None else np.asarray(d["R"], float)
+        return cls(K=np.asarray(d["K"], float), C=np.asarray(d["C"], float), width=width, height=height, R=R)
+
+    def to_camera(self, X: np.ndarray) -> np.ndarray:
+        """World points (..., 3) -> camera coordinates R (X - C)."""
+        return (np.asarray(X, float) - np.asarray(self.C, float)) @ np.asarray(self.R, float).T
 
 
 @numpy_compatible
-def project(X: torch.Tensor, K: torch.Tensor, C: torch.Tensor) -> torch.Tensor:
+def to_camera(X: torch.Tensor, C: torch.Tensor, R: torch.Tensor | None = None) -> torch.Tensor:
+    """World points (..., N, 3) -> camera coordinates R (X - C) (..., N, 3); R None is the identity."""
+    Xc = X - C.to(X.dtype).unsqueeze(-2)  # (..., N, 3)
+    return Xc if R is None else Xc @ R.to(X.dtype).transpose(-1, -2)
+
+
+@numpy_compatible
+def project(X: torch.Tensor, K: torch.Tensor, C: torch.Tensor, R: torch.Tensor | None = None) -> torch.Tensor:
     """Project world points to pixels.
 
     Args:
         X: (..., N, 3) world points, metres.
         K: (3, 3) or (..., 3, 3) intrinsics.
         C: (3,) or (..., 3) camera centre in the world.
+        R: (3, 3) or (..., 3, 3) world -> camera rotation; None is the identity (the paper's camera).
     Returns:
         (..., N, 2) pixel coordinates (u, v).
     """
     check_shape(X, (3,), "X")
     check_shape(K, (3, 3), "K")
     check_shape(C, (3,), "C")
-    Xc = X - C.to(X.dtype).unsqueeze(-2)  # (..., N, 3)
-    uvw = Xc @ K.to(X.dtype).transpose(-1, -2)  # (..., N, 3)
+    if R is not None:
+        check_shape(R, (3, 3), "R")
+    uvw = to_camera(X, C, R) @ K.to(X.dtype).transpose(-1, -2)  # (..., N, 3)
     return uvw[..., :2] / uvw[..., 2:3]
 
 
 @numpy_compatible
-def depth(X: torch.Tensor, C: torch.Tensor) -> torch.Tensor:
-    """Camera-frame depth Z - Cz of world points. (..., N, 3) -> (..., N)."""
-    return X[..., 2] - C.to(X.dtype)[..., None, 2]
+def depth(X: torch.Tensor, C: torch.Tensor, R: torch.Tensor | None = None) -> torch.Tensor:
+    """Camera-frame depth z_c of world points (Z - Cz for the identity R). (..., N, 3) -> (..., N)."""
+    if R is None:
+        return X[..., 2] - C.to(X.dtype)[..., None, 2]
+    return to_camera(X, C, R)[..., 2]
+
+
+@numpy_compatible
+def rays(uv: torch.Tensor, K: torch.Tensor, R: torch.Tensor | None = None) -> torch.Tensor:
+    """Unit viewing rays in the world through pixels (..., N, 2) -> (..., N, 3) (R^T K^-1 [u, v, 1])."""
+    one = torch.ones_like(uv[..., :1])
+    d = torch.cat([uv, one], -1) @ torch.linalg.inv(K.to(uv.dtype)).transpose(-1, -2)  # (..., N, 3)
+    if R is not None:
+        d = d @ R.to(uv.dtype)  # camera -> world: R^T d, row vectors
+    return d / d.norm(dim=-1, keepdim=True)
 
 
 def inside_image(uv: np.ndarray, width: int, height: int) -> np.ndarray:

@@ -81,11 +81,12 @@ def denormalise_crop(x: torch.Tensor, size: int = 512) -> torch.Tensor:
     return (x + 1) * size / 2
 
 
-def world_to_crop(X: torch.Tensor, K: torch.Tensor, C: torch.Tensor, box: torch.Tensor, size: int = 512):
+def world_to_crop(X: torch.Tensor, K: torch.Tensor, C: torch.Tensor, box: torch.Tensor, size: int = 512,
+                  R: torch.Tensor | None = None):
     """World points (..., N, 3) -> H_b(Proj(X)) in normalised crop coordinates (..., N, 2); torch,
-    differentiable, batch dims broadcast (K (..., 3, 3), C (..., 3), box (..., 4)). Normalised
-    coordinates do not depend on `size`."""
-    return normalise_crop(crop_points(project(X, K, C), box, size), size)
+    differentiable, batch dims broadcast (K (..., 3, 3), C (..., 3), box (..., 4), R (..., 3, 3) or None
+    for the identity). Normalised coordinates do not depend on `size`."""
+    return normalise_crop(crop_points(project(X, K, C, R), box, size), size)
 
 
 def cell_centres(n: int, dtype=None, device=None) -> torch.Tensor:

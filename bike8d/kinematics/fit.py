@@ -74,6 +74,7 @@ def fit_articulation(
     prior_deg: float | None = None,
     pairs: str = "named",
     swap_penalty: float | torch.Tensor = 4.0,
+    R: torch.Tensor | None = None,
 ) -> torch.Tensor:
     """Re-estimate articulation angles from 2D keypoints (see the module docstring).
 
@@ -81,7 +82,7 @@ def fit_articulation(
         canonical: (B, 11, 3) canonical keypoints, body frame.
         pose: (B, 8) the pose estimate, degrees / metres; its other parameters are kept.
         kp2d: (B, 11, 2) observed keypoints on I_b, normalised crop coordinates.
-        K: (B, 3, 3), C: (B, 3) the camera; box: (B, 4) COCO boxes.
+        K: (B, 3, 3), C: (B, 3), R: (B, 3, 3) or None (identity) the camera; box: (B, 4) COCO boxes.
         params: which angles to fit, among "theta_p", "theta_s" (fitted in that order).
         pairs: how kp2d names the handle and pedal pairs: "named" (SPEC left / right), "either" (no
             identity: each candidate is scored under the better assignment of each pair) or "depth"
@@ -92,10 +93,12 @@ def fit_articulation(
     dt = torch.float64
     kc, pose, kp2d = canonical.to(dt), pose.to(dt).clone(), kp2d.to(dt)
     K, C, box = K.to(dt), C.to(dt), box.to(dt)
+    R = None if R is None else R.to(dt)
     fixed = list(FIXED)
     pen = torch.as_tensor(swap_penalty, dtype=dt)  # (B, pairs): per sample, or one number for all
     pen = pen.expand(len(kp2d), len(FLIP_PAIRS)) if pen.ndim else pen.repeat(len(kp2d), len(FLIP_PAIRS))
-    s, R, t = similarity_2d(world_to_crop(repose(kc, pose), K, C, box, crop_size)[:, fixed], kp2d[:, fixed])
+    s, Q, t = similarity_2d(world_to_crop(repose(kc, pose), K, C, box, crop_size, R)[:, fixed],
+                            kp2d[:, fixed])
     for name in params:
         idx, moving = ARTICULATIONS[name]
         lo, half = DOMAIN_CENTRE[idx] - DOMAIN_HALF[idx], DOMAIN_HALF[idx]
@@ -106,8 +109,9 @@ def fit_articulation(
         cand = pose[:, None, :].repeat(1, G, 1)
         cand[..., idx] = grid
         X = repose(kc[:, None], cand)[:, :, list(moving)]  # (B, G, M, 3) world
-        uv = world_to_crop(X, K[:, None], C[:, None], box[:, None], crop_size)
-        uv = s[:, None, None, None] * torch.einsum("bij,bgkj->bgki", R, uv) + t[:, None, None, :]
+        R_g = None if R is None else R[:, None]
+        uv = world_to_crop(X, K[:, None], C[:, None], box[:, None], crop_size, R_g)
+        uv = s[:, None, None, None] * torch.einsum("bij,bgkj->bgki", Q, uv) + t[:, None, None, :]
         obs = kp2d[:, None, list(moving)]  # (B, 1, M, 2)
         cost = ((uv - obs) ** 2).sum(-1) / sigma**2  # (B, G, M)
         if pairs != "named":
@@ -122,7 +126,7 @@ def fit_articulation(
                     + ((uv[..., b, :] - obs[..., a, :]) ** 2).sum(-1)
                 ) / sigma**2
                 if pairs == "depth":  # slot i holds the nearer keypoint; the other reading costs a penalty
-                    z = depth(X, C[:, None])  # (B, G, M)
+                    z = depth(X, C[:, None], R_g)  # (B, G, M)
                     i_near = z[..., a] <= z[..., b]
                     same, swap = (
                         torch.where(i_near, same, swap),
@@ -166,9 +170,9 @@ def assign_pairs(kp2d: torch.Tensor, reference: torch.Tensor) -> torch.Tensor:
     return swap_pairs(kp2d, pair_swaps(kp2d, reference))
 
 
-def project_to_crop(canonical, pose, K, C, box, crop_size: int = 512) -> torch.Tensor:
+def project_to_crop(canonical, pose, K, C, box, crop_size: int = 512, R=None) -> torch.Tensor:
     """H_b(Proj(repose(canonical, pose))) in normalised crop coordinates, (B, 11, 2)."""
-    return world_to_crop(repose(canonical, pose), K, C, box, crop_size)
+    return world_to_crop(repose(canonical, pose), K, C, box, crop_size, R)
 
 
 def refine_pose(
@@ -184,6 +188,7 @@ def refine_pose(
     iters: int = 5,
     huber: float = 2.0,
     symmetric: bool = False,
+    R: torch.Tensor | None = None,
 ) -> torch.Tensor:
     """All eight parameters as the MAP estimate of 2D keypoints and the network's pose.
 
@@ -199,15 +204,16 @@ def refine_pose(
     dt = torch.float64
     kc, p0, kp2d = canonical.to(dt), pose.to(dt), kp2d.to(dt)
     K, C, box = K.to(dt), C.to(dt), box.to(dt)
+    R = None if R is None else R.to(dt)
     ps = torch.as_tensor(prior_sigma, dtype=dt)
     periodic = torch.tensor([name in PERIODIC for name in PARAM_NAMES])
     if symmetric:
-        kp2d = assign_pairs(kp2d, world_to_crop(repose(kc, p0), K, C, box, crop_size))
+        kp2d = assign_pairs(kp2d, world_to_crop(repose(kc, p0), K, C, box, crop_size, R))
 
     def residuals(
         x: torch.Tensor,
     ) -> tuple[torch.Tensor, torch.Tensor]:  # (..., B, 8) -> (..., B, 22), (..., B, 8)
-        uv = world_to_crop(repose(kc, x), K, C, box, crop_size)
+        uv = world_to_crop(repose(kc, x), K, C, box, crop_size, R)
         d = torch.where(periodic, _wrap_deg(x - p0), x - p0)
         return ((uv - kp2d) / sigma).flatten(-2), d / ps
 

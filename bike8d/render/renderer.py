@@ -7,11 +7,18 @@ Two passes per frame over the same GPU buffers:
 2. geometry, one sample per pixel: metric depth (camera Z - C_z) and the index of the item seen,
    for keypoint visibility.
 
-Camera (SPEC §1): world X right, Y down, Z forward, camera axes = world axes, centre C, intrinsics K.
-The GL clip matrix maps a world point to window coordinates equal to the COCO pixel coordinates
-(u, v) of `geometry.camera.project` -- GL window row j covers v in [j, j+1) and is read back as image
-row j, so image row 0 is the top of the picture and pixel centres are (i + 0.5, j + 0.5) in both.
-Meshes are uploaded once (`Renderer.upload`) and placed per frame by 4 x 4 model matrices.
+Camera (SPEC §1): world X right, Y down, Z forward; a camera {K, C, R} (R world -> camera), given
+per frame. The GL clip matrix maps a world point to window coordinates equal to the COCO pixel
+coordinates (u, v) of `geometry.camera.project` -- GL window row j covers v in [j, j+1) and is read
+back as image row j, so image row 0 is the top of the picture and pixel centres are (i + 0.5, j + 0.5)
+in both. Meshes are uploaded once (`Renderer.upload`) and placed per frame by 4 x 4 model matrices.
+
+Only the frame's **region** is rasterised: the integer pixel rectangle that holds the projection of
+every item's bounding box (a few pixels of margin), drawn into a framebuffer of that size with the
+principal point shifted by the region's corner, and pasted into a transparent full-size image. The
+pixel grid and the sample positions are the full frame's, so the result is the full render's (up to
+the rounding of the shifted projection), while clearing, MSAA resolve, read-back and un-premultiplying
+cost the region's pixels, not the image's: a bicycle 12 m away fills a twentieth of a 512 x 512 frame.
 """
 
 from __future__ import annotations
@@ -122,11 +129,51 @@ def gl_projection(K: np.ndarray, width: int, height: int, near: float = NEAR, fa
     return P
 
 
-def view_projection(camera: Camera, near: float = NEAR, far: float = FAR) -> np.ndarray:
-    """(4, 4) world -> clip: translate by -C (camera axes are the world axes, SPEC §1), then K."""
+def view_matrix(camera: Camera) -> np.ndarray:
+    """(4, 4) world -> camera frame: x_c = R (X - C) (SPEC §1)."""
+    R = np.asarray(camera.R, float)
     V = np.eye(4)
-    V[:3, 3] = -np.asarray(camera.C, float)
-    return gl_projection(np.asarray(camera.K, float), camera.width, camera.height, near, far) @ V
+    V[:3, :3] = R
+    V[:3, 3] = -R @ np.asarray(camera.C, float)
+    return V
+
+
+def view_projection(camera: Camera, near: float = NEAR, far: float = FAR,
+                    region: tuple[int, int, int, int] | None = None, size: tuple[int, int] | None = None
+                    ) -> np.ndarray:
+    """(4, 4) world -> clip. With region (x0, y0, x1, y1) the window is that pixel rectangle of the image
+    (principal point shifted by its corner), drawn into a framebuffer of `size` (w, h) >= its extent."""
+    K = np.asarray(camera.K, float).copy()
+    W, H = camera.width, camera.height
+    if region is not None:
+        K[0, 2] -= region[0]
+        K[1, 2] -= region[1]
+        W, H = size or (region[2] - region[0], region[3] - region[1])
+    return gl_projection(K, W, H, near, far) @ view_matrix(camera)
+
+
+REGION_MARGIN = 2  # pixels around the projected bounding boxes
+REGION_QUANTUM = 64  # framebuffers are allocated in multiples of this many pixels (few distinct sizes)
+
+
+def frame_region(camera: Camera, boxes: np.ndarray, margin: int = REGION_MARGIN) -> tuple[int, int, int, int]:
+    """The integer pixel rectangle (x0, y0, x1, y1) of the image covering world boxes' projections.
+
+    boxes: (N, 8, 3) world corners of the items' bounding boxes. The whole image when a corner lies
+    behind the near plane (its projection is unbounded); an empty rectangle when nothing is in view.
+    """
+    W, H = camera.width, camera.height
+    pts = np.asarray(boxes, float).reshape(-1, 3)
+    xc = (pts - np.asarray(camera.C, float)) @ np.asarray(camera.R, float).T
+    if len(pts) == 0 or (xc[:, 2] <= NEAR).any():
+        return 0, 0, W, H
+    uv = (xc @ np.asarray(camera.K, float).T)[:, :2] / xc[:, 2:3]
+    x0, y0 = np.floor(uv.min(0)).astype(int) - margin
+    x1, y1 = np.ceil(uv.max(0)).astype(int) + margin
+    x0, y0, x1, y1 = max(0, x0), max(0, y0), min(W, x1), min(H, y1)
+    if x1 <= x0 or y1 <= y0:
+        return 0, 0, 0, 0
+    return int(x0), int(y0), int(x1), int(y1)
 
 
 def vertex_data(mesh) -> np.ndarray:
@@ -161,12 +208,18 @@ class GpuMesh:
         fmt = [(self.vbo, "3f 3f", "in_pos", "in_normal")]
         self.vao_shade = self._ctx.vertex_array(renderer.shade_prog, fmt)
         self.vao_geom = self._ctx.vertex_array(renderer.geom_prog, [(self.vbo, "3f 12x", "in_pos")])
+        lo, hi = np.asarray(mesh.bounds, float)
+        self.corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1])
+                                 for z in (lo[2], hi[2])])  # (8, 3) bounding box, mesh frame
 
     def update(self, mesh) -> None:
         """Replace the vertices (same triangle count: written in place; else a new buffer)."""
         data = vertex_data(mesh)
         if len(data) == self.num_vertices:
             self.vbo.write(data.tobytes())
+            lo, hi = np.asarray(mesh.bounds, float)
+            self.corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1])
+                                     for z in (lo[2], hi[2])])
             return
         self.release()
         self.__init__(self._renderer, mesh)
@@ -184,13 +237,18 @@ class DrawItem:
     model: np.ndarray  # (4, 4) mesh frame -> world
     material: object  # .color (sRGB 3), .metallic, .roughness (assets.materials.Material)
 
+    def world_corners(self) -> np.ndarray:
+        """(8, 3) the mesh's bounding box placed in the world."""
+        M = np.asarray(self.model, float)
+        return self.mesh.corners @ M[:3, :3].T + M[:3, 3]
+
 
 @dataclass
 class RenderResult:
     """One rendered frame."""
 
     rgba: np.ndarray  # (H, W, 4) uint8, straight (not premultiplied) alpha, transparent background
-    depth: np.ndarray  # (H, W) float32 camera depth Z - C_z in metres; inf where nothing is seen
+    depth: np.ndarray  # (H, W) float32 camera depth z_c in metres; inf where nothing is seen
     index: np.ndarray  # (H, W) int32 index into the frame's items of the surface seen; -1 = background
 
 
@@ -208,10 +266,10 @@ def create_context():
 
 
 class Renderer:
-    """Render DrawItems through `camera` into an RGBA image, metric depth and an item-index map.
+    """Render DrawItems through a camera into an RGBA image, metric depth and an item-index map.
 
     Args:
-        camera: intrinsics, centre and image size (SPEC camera by default).
+        camera: the default camera of `render` (SPEC camera when None).
         samples: MSAA samples for the colour pass (1 disables anti-aliasing; clamped to the driver's max).
     """
 
@@ -222,44 +280,66 @@ class Renderer:
         self.samples = max(1, min(int(samples), ctx.max_samples)) if samples > 1 else 0
         self.shade_prog = ctx.program(vertex_shader=_VERTEX, fragment_shader=_SHADE)
         self.geom_prog = ctx.program(vertex_shader=_VERTEX, fragment_shader=_GEOMETRY)
-        size = (self.camera.width, self.camera.height)
-        self._fbo_ms = ctx.framebuffer(
-            color_attachments=[ctx.renderbuffer(size, 4, samples=self.samples)],
-            depth_attachment=ctx.depth_renderbuffer(size, samples=self.samples),
-        )
-        self._fbo_rgba = ctx.framebuffer(color_attachments=[ctx.renderbuffer(size, 4)])
-        self._fbo_geom = ctx.framebuffer(
-            color_attachments=[ctx.renderbuffer(size, 2, dtype="f4")],
-            depth_attachment=ctx.depth_renderbuffer(size),
-        )
-        self._viewproj = view_projection(self.camera)
-        C = np.asarray(self.camera.C, float)
-        for prog in (self.shade_prog, self.geom_prog):
-            prog["u_viewproj"].write(self._viewproj.T.astype("f4").tobytes())
-            prog["u_cam"].value = tuple(C)
-        self.geom_prog["u_axis"].value = (0.0, 0.0, 1.0)
+        self._targets: dict[tuple[int, int], tuple] = {}
+
+    def _target(self, w: int, h: int) -> tuple:
+        """Framebuffers (multisampled colour, resolved colour, geometry) of at least w x h, by quantum."""
+        q = REGION_QUANTUM
+        size = (max(q, -(-w // q) * q), max(q, -(-h // q) * q))
+        t = self._targets.get(size)
+        if t is None:
+            ctx = self.ctx
+            t = (ctx.framebuffer(color_attachments=[ctx.renderbuffer(size, 4, samples=self.samples)],
+                                 depth_attachment=ctx.depth_renderbuffer(size, samples=self.samples)),
+                 ctx.framebuffer(color_attachments=[ctx.renderbuffer(size, 4)]),
+                 ctx.framebuffer(color_attachments=[ctx.renderbuffer(size, 2, dtype="f4")],
+                                 depth_attachment=ctx.depth_renderbuffer(size)))
+            self._targets[size] = t
+        return t
 
     def upload(self, mesh) -> GpuMesh:
         """Copy a trimesh.Trimesh (its own frame) to the GPU once; place it per frame with DrawItem.model."""
         return GpuMesh(self, mesh)
 
-    def render(self, items: Sequence[DrawItem], lighting: Lighting | None = None) -> RenderResult:
-        """Draw the items; returns the RGBA image, the depth map and the item-index map (row 0 = top)."""
+    def render(self, items: Sequence[DrawItem], lighting: Lighting | None = None,
+               camera: Camera | None = None, region: tuple[int, int, int, int] | None = None) -> RenderResult:
+        """Draw the items; returns the RGBA image, the depth map and the item-index map (row 0 = top).
+
+        camera: this frame's camera (the renderer's own when None); region: the pixel rectangle to
+        rasterise (`frame_region` of the items' bounding boxes when None).
+        """
         import moderngl
 
+        camera = camera or self.camera
         lighting = lighting or Lighting()
+        W, H = camera.width, camera.height
+        if region is None:
+            region = frame_region(camera, np.stack([it.world_corners() for it in items])) if items else (0,) * 4
+        x0, y0, x1, y1 = region
+        rgba = np.zeros((H, W, 4), np.uint8)
+        depth = np.full((H, W), np.inf, np.float32)
+        index = np.full((H, W), -1, np.int32)
+        if x1 <= x0 or y1 <= y0:
+            return RenderResult(rgba=rgba, depth=depth, index=index)
+        fbo_ms, fbo_rgba, fbo_geom = self._target(x1 - x0, y1 - y0)
+        viewproj = view_projection(camera, region=region, size=fbo_ms.size).T.astype("f4").tobytes()
+        C = tuple(float(c) for c in camera.C)
         ctx = self.ctx
         ctx.enable(moderngl.DEPTH_TEST)
         ctx.disable(moderngl.CULL_FACE)
         sp, gp = self.shade_prog, self.geom_prog
+        for prog in (sp, gp):
+            prog["u_viewproj"].write(viewproj)
+            prog["u_cam"].value = C
+        gp["u_axis"].value = tuple(float(a) for a in camera.axis)
         for name in ("key_dir", "key_color", "fill_dir", "fill_color"):
             sp[f"u_{name.replace('color', 'col')}"].value = tuple(getattr(lighting, name))
         sp["u_sky"].value = tuple(lighting.sky_color)
         sp["u_ground"].value = tuple(lighting.ground_color)
         models = [np.asarray(it.model, float).T.astype("f4").tobytes() for it in items]
 
-        self._fbo_ms.use()
-        self._fbo_ms.clear(0.0, 0.0, 0.0, 0.0, depth=1.0)
+        fbo_ms.use()
+        fbo_ms.clear(0.0, 0.0, 0.0, 0.0, depth=1.0)
         for it, m in zip(items, models):
             mat = it.material
             sp["u_model"].write(m)
@@ -267,21 +347,53 @@ class Renderer:
             sp["u_metallic"].value = float(mat.metallic)
             sp["u_roughness"].value = float(mat.roughness)
             it.mesh.vao_shade.render(moderngl.TRIANGLES)
-        ctx.copy_framebuffer(self._fbo_rgba, self._fbo_ms)  # MSAA resolve
+        ctx.copy_framebuffer(fbo_rgba, fbo_ms)  # MSAA resolve
 
-        self._fbo_geom.use()
-        self._fbo_geom.clear(0.0, 0.0, 0.0, 0.0, depth=1.0)
+        geom = self._geometry(items, models, fbo_geom, region)
+        w, h = x1 - x0, y1 - y0
+        rgba[y0:y1, x0:x1] = _unpremultiply(
+            np.frombuffer(fbo_rgba.read(viewport=(0, 0, w, h), components=4), np.uint8).reshape(h, w, 4))
+        idx = geom[..., 1].astype(np.int32) - 1
+        index[y0:y1, x0:x1] = idx
+        depth[y0:y1, x0:x1] = np.where(idx >= 0, geom[..., 0], np.inf)
+        return RenderResult(rgba=rgba, depth=depth, index=index)
+
+    def _geometry(self, items, models: list[bytes], fbo_geom, region) -> np.ndarray:
+        """The one-sample geometry pass into fbo_geom (programs already set up) -> (h, w, 2) float32
+        (camera depth, item index + 1) over the region."""
+        import moderngl
+
+        gp = self.geom_prog
+        fbo_geom.use()
+        fbo_geom.clear(0.0, 0.0, 0.0, 0.0, depth=1.0)
         for k, (it, m) in enumerate(zip(items, models)):
             gp["u_model"].write(m)
             gp["u_index"].value = float(k + 1)
             it.mesh.vao_geom.render(moderngl.TRIANGLES)
+        w, h = region[2] - region[0], region[3] - region[1]
+        return np.frombuffer(fbo_geom.read(viewport=(0, 0, w, h), components=2, dtype="f4"),
+                             np.float32).reshape(h, w, 2)
 
-        W, H = self.camera.width, self.camera.height
-        rgba = np.frombuffer(self._fbo_rgba.read(components=4), np.uint8).reshape(H, W, 4)
-        geom = np.frombuffer(self._fbo_geom.read(components=2, dtype="f4"), np.float32).reshape(H, W, 2)
-        index = geom[..., 1].astype(np.int32) - 1
-        depth = np.where(index >= 0, geom[..., 0], np.inf).astype(np.float32)
-        return RenderResult(rgba=_unpremultiply(rgba), depth=depth, index=index)
+    def silhouette(self, items: Sequence[DrawItem], camera: Camera | None = None) -> np.ndarray:
+        """(H, W) bool: the pixels whose centre some item covers (one sample a pixel, nothing else drawn)
+        -- e.g. the bicycle alone, parts hidden behind its rider included."""
+        import moderngl
+
+        camera = camera or self.camera
+        mask = np.zeros((camera.height, camera.width), bool)
+        region = frame_region(camera, np.stack([it.world_corners() for it in items])) if items else (0,) * 4
+        x0, y0, x1, y1 = region
+        if x1 <= x0 or y1 <= y0:
+            return mask
+        fbo_geom = self._target(x1 - x0, y1 - y0)[2]
+        self.ctx.enable(moderngl.DEPTH_TEST)
+        gp = self.geom_prog
+        gp["u_viewproj"].write(view_projection(camera, region=region, size=fbo_geom.size).T.astype("f4").tobytes())
+        gp["u_cam"].value = tuple(float(c) for c in camera.C)
+        gp["u_axis"].value = tuple(float(a) for a in camera.axis)
+        models = [np.asarray(it.model, float).T.astype("f4").tobytes() for it in items]
+        mask[y0:y1, x0:x1] = self._geometry(items, models, fbo_geom, region)[..., 1] > 0
+        return mask
 
     def release(self) -> None:
         self.ctx.release()

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from bike8d.geometry.camera import Camera, project
+from bike8d.geometry.camera import Camera, depth, project
 from bike8d.kinematics.articulation import body_transform, repose
 from bike8d.kinematics.keypoints import GROUND, VIS_OUTSIDE
 from bike8d.render.lighting import Lighting
@@ -34,6 +34,7 @@ class Frame:
     bbox: np.ndarray  # (4,) tight [x, y, w, h] of alpha >= 0.5
     area: int  # foreground pixels (alpha >= 0.5)
     num_bicycle_items: int  # items 0..n-1 of image.index are bicycle pieces, the rest the rider
+    bbox_bicycle: np.ndarray  # (4,) tight box of the bicycle alone (hidden parts included); = bbox without rider
 
 
 @dataclass
@@ -44,7 +45,8 @@ class _GpuBicycle:
 
 
 class SceneRenderer:
-    """Render bicycles (with optional riders) through one camera; keeps GPU copies of the bicycles."""
+    """Render bicycles (with optional riders) through a camera (one per frame, or the default given here);
+    keeps GPU copies of the bicycles."""
 
     def __init__(self, camera: Camera | None = None, samples: int = DEFAULT_SAMPLES):
         self.camera = camera or Camera.default()
@@ -75,8 +77,10 @@ class SceneRenderer:
         return self._rider_meshes[: len(pieces)]
 
     def render(self, bicycle, pose: np.ndarray, rider_pieces: Sequence | None = None,
-               lighting: Lighting | None = None) -> Frame:
-        """Render `bicycle` at `pose` (8,) (degrees, metres), with rider pieces (body frame) if given."""
+               lighting: Lighting | None = None, camera: Camera | None = None) -> Frame:
+        """Render `bicycle` at `pose` (8,) (degrees, metres), with rider pieces (body frame) if given,
+        through `camera` (the renderer's default when None)."""
+        cam = camera or self.camera
         pose = np.asarray(pose, float).reshape(8)
         g = self._gpu_bicycle(bicycle)
         slot = {id(piece): k for k, piece in enumerate(bicycle.pieces)}
@@ -89,16 +93,19 @@ class SceneRenderer:
             world = body_transform(torch.as_tensor(pose)).numpy()  # (4, 4) body -> world
             gpu = self._gpu_rider(rider_pieces)
             items += [DrawItem(m, world, p.material) for m, p in zip(gpu, rider_pieces)]
-        img = self.renderer.render(items, lighting)
+        img = self.renderer.render(items, lighting, cam)
 
         k3 = repose(np.asarray(bicycle.keypoints, float), pose)  # (11, 3) world
-        uv = project(k3, self.camera.K, self.camera.C)  # (11, 2)
-        z = k3[:, 2] - self.camera.C[2]
+        uv = project(k3, cam.K, cam.C, cam.R)  # (11, 2)
+        z = depth(k3, cam.C, cam.R)
         vis = keypoint_visibility(uv, z, img.depth, img.index, g.owners, g.tolerance)
         kp = np.concatenate([uv, vis[:, None]], 1)  # (11, 3)
         kp[vis == VIS_OUTSIDE] = 0.0
         bbox, area = tight_box(img.rgba[..., 3])
-        return Frame(img, k3, kp, bbox, area, n_bike)
+        bbox_bicycle = bbox
+        if n_bike < len(items):  # the bicycle's own pixels, the rider not drawn
+            bbox_bicycle = tight_box(self.renderer.silhouette(items[:n_bike], cam).view(np.uint8), 1)[0]
+        return Frame(img, k3, kp, bbox, area, n_bike, bbox_bicycle)
 
     def release(self) -> None:
         self.renderer.release()

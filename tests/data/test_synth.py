@@ -84,20 +84,21 @@ def test_same_frames_whatever_workers(reference, tmp_path):
 
 def test_resume_after_interruption(reference, tmp_path, monkeypatch):
     out = tmp_path / "resumed"
-    real, calls = synth.write_frame, []
+    real, calls = synth.render_frame, []
 
-    def dying(scene, o, content, i):
+    def dying(scene, content, i):
         if len(calls) == 3:
             raise KeyboardInterrupt  # killed while rendering the 4th frame
         calls.append(i)
-        real(scene, o, content, i)
+        return real(scene, content, i)
 
-    monkeypatch.setattr(synth, "write_frame", dying)
+    monkeypatch.setattr(synth, "render_frame", dying)
     with pytest.raises(KeyboardInterrupt):
         synthesize(_cfg(out))
+    # the frames rendered before are stored by the writer thread, the 4th is not
     assert not (out / "annotations.json").exists() and len(os.listdir(out / "frames")) == 3
     calls.clear()
-    monkeypatch.setattr(synth, "write_frame", lambda *a: (calls.append(a[3]), real(*a)))
+    monkeypatch.setattr(synth, "render_frame", lambda *a: (calls.append(a[2]), real(*a))[1])
     synthesize(_cfg(out))
     assert calls == [3, 4, 5]  # only the missing frames
     assert _annotations(out)["annotations"] == _annotations(reference)["annotations"]
