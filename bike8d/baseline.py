@@ -63,12 +63,12 @@ def euler_xyz_from_matrix(R) -> np.ndarray:
     return b if b[0] ** 2 + b[2] ** 2 < a[0] ** 2 + a[2] ** 2 else a
 
 
-def fit_rigid_pnp(template, uv, vis, K, C) -> np.ndarray | None:
+def fit_rigid_pnp(template, uv, vis, K, C, R_c=None) -> np.ndarray | None:
     """Fit the rigid template to 2D keypoints.
 
     Args:
         template: (11, 3) body frame, metres. uv: (11, 2) image pixels. vis: (11,) bool, the points to use.
-        K: (3, 3) intrinsics. C: (3,) camera centre, world.
+        K: (3, 3) intrinsics. C: (3,) camera centre, world. R_c: (3, 3) world -> camera (None: identity).
     Returns:
         pose (8,) with theta_p = theta_s = 0 (degrees, metres), or None with fewer than 4 points or no
         solution in front of the camera.
@@ -85,12 +85,13 @@ def fit_rigid_pnp(template, uv, vis, K, C) -> np.ndarray | None:
         if not ok:
             return None
     rvec, tvec = cv2.solvePnPRefineLM(obj, img, K, None, rvec, tvec)
-    R = cv2.Rodrigues(rvec)[0]  # (3, 3) body -> camera = body -> world (axes shared)
+    R = cv2.Rodrigues(rvec)[0]  # (3, 3) body -> camera
     if np.any((obj @ R.T + tvec.ravel())[:, 2] <= 0):
         return None
+    R_c = np.eye(3) if R_c is None else np.asarray(R_c, float)
     pose = np.zeros(NUM_PARAMS)
-    pose[list(ROTATION)] = euler_xyz_from_matrix(R)
-    pose[list(TRANSLATION)] = tvec.ravel() + np.asarray(C, float)
+    pose[list(ROTATION)] = euler_xyz_from_matrix(R_c.T @ R)  # body -> world
+    pose[list(TRANSLATION)] = R_c.T @ tvec.ravel() + np.asarray(C, float)
     return pose
 
 
@@ -110,7 +111,7 @@ def fit_split(samples: list[GtSample], template: np.ndarray, keypoints: dict[int
             failed += 1
             continue
         uv, bbox = keypoints[s.ann_id]
-        pose = fit_rigid_pnp(template, uv, s.keypoints[:, 2] > 0, s.K, s.C)
+        pose = fit_rigid_pnp(template, uv, s.keypoints[:, 2] > 0, s.K, s.C, s.R)
         if pose is None:
             failed += 1
             continue

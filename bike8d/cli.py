@@ -60,11 +60,14 @@ def _preview(args):
 # --- training and evaluation of the network ----------------------------------------------------
 def _predict(args):
     from bike8d.photos.boxes import parse_box
-    from bike8d.photos.images import parse_intrinsics
+    from bike8d.photos.images import parse_intrinsics, read_camera_file
     from bike8d.photos.run import PredictOptions, predict_photos
 
     if args.intrinsics and args.fov is not None:
         raise Bike8dError("give the camera one way: --intrinsics or --fov")
+    camera = read_camera_file(args.camera) if args.camera else None
+    if camera is not None and camera["K"] is not None and (args.intrinsics or args.fov is not None):
+        raise Bike8dError(f"--camera {args.camera} gives K: leave out --intrinsics / --fov")
     opts = PredictOptions(
         boxes=[parse_box(b) for b in args.box],
         detections=args.detections,
@@ -74,6 +77,7 @@ def _predict(args):
         model=args.model,
         K=parse_intrinsics(args.intrinsics) if args.intrinsics else None,
         fov=args.fov,
+        camera=camera,
         box_kind=args.box_kind,
         vis=not args.no_vis,
         batch_size=args.batch_size,
@@ -200,6 +204,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="checkpoint file or run folder (default: the model shipped with bike8d)")
     s.add_argument("--intrinsics", default=None, metavar="FX,FY,CX,CY", help="camera intrinsics, pixels")
     s.add_argument("--fov", type=float, default=None, metavar="DEG", help="horizontal field of view")
+    s.add_argument("--camera", default=None, metavar="FILE",
+                   help="camera JSON: {K, C, R} or {K, height, pitch, roll} (K optional; docs/predict.md)")
     s.add_argument("--box-kind", choices=["bicycle", "cyclist"], default="cyclist",
                    help="what the boxes cover: the bicycle alone, or bicycle and rider (the default model's "
                    "training boxes; a detector's bicycles are merged with the person riding them)")
@@ -220,7 +226,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--checkpoint", required=True, help="checkpoint file or run folder")
     s.add_argument("--data", required=True, help="dataset folder")
     s.add_argument("--out", required=True, help="output folder")
-    s.add_argument("--split", default="val")
+    s.add_argument("--split", default="val", help="split to evaluate, or 'all' (default: val)")
     s.add_argument(
         "--fit",
         default=None,

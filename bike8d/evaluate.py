@@ -63,10 +63,11 @@ def predict(
     for batch in loader:
         batch = {k: v.to(device) for k, v in batch.items()}
         out = model(
-            batch["crop"].to(memory_format=mf), batch["image"].to(memory_format=mf), batch["box_info"]
+            batch["crop"].to(memory_format=mf), batch["image"].to(memory_format=mf), batch["box_info"],
+            camera=batch,
         )
         samples = [dataset.samples[int(i)] for i in batch["index"]]
-        fitted = model.fit(out, batch["K"], batch["C"], batch["box"])
+        fitted = model.fit(out, batch["K"], batch["C"], batch["box"], batch["R"])
         preds += to_predictions(
             fitted, [s.bbox for s in samples], [s.image_id for s in samples], model.cfg.crop_size
         )
@@ -123,7 +124,8 @@ def evaluate_checkpoint(
     fit: list[str] | None = None,
     overrides: list[str] = (),
 ) -> dict:
-    """Predict `split` of dataset `data` with `checkpoint` (file or run folder); write OUT/predictions.json
+    """Predict `split` ("all": every sample) of dataset `data` with `checkpoint` (file or run folder); write
+    OUT/predictions.json
     and OUT/metrics.json (SPEC §6, §7). `fit`: the angles to re-fit to the 2D keypoints (overrides the
     checkpoint's model.fit_articulation, and "pose" its model.fit_pose; [] for the network's own).
     Returns the metrics."""
@@ -134,7 +136,7 @@ def evaluate_checkpoint(
             model.cfg, fit_articulation=[a for a in fit if a != "pose"], fit_pose="pose" in fit
         )
     train_cfg = meta["config"].get("train", {})
-    ds, samples = load_split(data, split, synthetic=False)
+    ds, samples = load_split(data, None if split == "all" else split, synthetic=False)
     synthetic = ds.has_3d
     dataset = eval_dataset(
         samples,

@@ -21,6 +21,7 @@ import torch.nn.functional as F
 from bike8d.errors import Bike8dError
 from bike8d.geometry.camera import depth
 from bike8d.geometry.crop import cell_centres, world_to_crop
+from bike8d.geometry.viewing import encode_translation
 from bike8d.kinematics.fit import pair_swaps, swap_pairs
 from bike8d.kinematics.keypoints import FLIP_PAIRS, FLIP_PERMUTATION
 from bike8d.kinematics.pose import (
@@ -99,9 +100,21 @@ def loss_R(out, batch) -> torch.Tensor:
     return (ex + ey + ez).mean() / 3
 
 
+def _R(batch, dtype):
+    """The batch's camera rotations (B, 3, 3), or None (the identity) for batches without them."""
+    return batch["R"].to(dtype) if "R" in batch else None
+
+
 def loss_T(out, batch) -> torch.Tensor:
+    """Translation: domain-normalised T; for a camera-aware head its own code (geometry.viewing: the
+    ground keypoint's place in the box, focal-normalised log depth), the targets clipped to its range."""
     gt = batch["pose"].to(out["pose_norm"].dtype)
     sl = slice(T_X, T_Z + 1)
+    if "t_code" in out:
+        dt = torch.float64
+        target = encode_translation(batch["pose"][:, sl].to(dt), batch["K"].to(dt), batch["C"].to(dt),
+                                    batch["R"].to(dt), batch["box"].to(dt)).clamp(-0.99, 0.99)
+        return ((out["t_code"] - target.to(out["t_code"].dtype)) ** 2).mean()
     return ((out["pose_norm"][:, sl] - _norm(gt, sl)) ** 2).mean()
 
 
@@ -146,10 +159,11 @@ def _better_reading(e: torch.Tensor, e_swap: torch.Tensor) -> torch.Tensor:
     return torch.stack(cols, 1)
 
 
-def order_pairs_by_depth(kp: torch.Tensor, vis: torch.Tensor, keypoints_3d: torch.Tensor, C: torch.Tensor):
+def order_pairs_by_depth(kp: torch.Tensor, vis: torch.Tensor, keypoints_3d: torch.Tensor, C: torch.Tensor,
+                         R: torch.Tensor | None = None):
     """Rename each left/right pair of kp (B, 11, 2) and vis (B, 11) as (nearer, farther) by the camera
-    depth of keypoints_3d (B, 11, 3): slot `left` holds the nearer one. -> (kp, vis)."""
-    d = depth(keypoints_3d, C)  # (B, 11)
+    depth of keypoints_3d (B, 11, 3) (camera C, R): slot `left` holds the nearer one. -> (kp, vis)."""
+    d = depth(keypoints_3d, C, R)  # (B, 11)
     swap = torch.stack([d[:, j] < d[:, i] for i, j in FLIP_PAIRS], 1)  # (B, 2)
     return swap_pairs(kp, swap), swap_pairs(vis, swap)
 
@@ -157,7 +171,8 @@ def order_pairs_by_depth(kp: torch.Tensor, vis: torch.Tensor, keypoints_3d: torc
 def _pair_targets(target, vis, keypoints_3d, batch, pairs: str, real: bool):
     """(target, vis, symmetric) for the 2D terms under the head's pair naming (model.keypoint_pairs)."""
     if pairs == "depth" and not real:
-        target, vis = order_pairs_by_depth(target, vis, keypoints_3d, batch["C"].to(keypoints_3d.dtype))
+        target, vis = order_pairs_by_depth(target, vis, keypoints_3d, batch["C"].to(keypoints_3d.dtype),
+                                           _R(batch, keypoints_3d.dtype))
         return target, vis, False
     return target, vis, pairs != "named"  # "either", "axial", and "depth" without 3D (real batches)
 
@@ -173,7 +188,8 @@ def loss_2Dcon(out, batch, pairs: str = "named") -> torch.Tensor:
     """Dec_2DK against the projected 3D keypoints; under "depth" naming the projected pairs are ordered
     by the predicted 3D keypoints' depth (the visibility labels travel with the keypoints)."""
     X = out["keypoints_3d"]
-    projected = world_to_crop(X, batch["K"].to(X.dtype), batch["C"].to(X.dtype), batch["box"].to(X.dtype))
+    projected = world_to_crop(X, batch["K"].to(X.dtype), batch["C"].to(X.dtype), batch["box"].to(X.dtype),
+                              R=_R(batch, X.dtype))
     target, vis, sym = _pair_targets(projected, batch["vis"], out["keypoints_3d"], batch, pairs, False)
     return _masked_l2(out["kp2d"], target, vis, sym)
 
@@ -239,7 +255,7 @@ def loss_near(out, batch, min_depth_m: float) -> torch.Tensor:
     if "pair_near" not in out:
         return out["kp2d"].new_zeros(())
     kp, gt, vis = out["kp2d"].detach(), batch["kp2d"].to(out["kp2d"].dtype), batch["vis"]
-    z = depth(batch["keypoints_3d"].to(kp.dtype), batch["C"].to(kp.dtype))
+    z = depth(batch["keypoints_3d"].to(kp.dtype), batch["C"].to(kp.dtype), _R(batch, kp.dtype))
     z = swap_pairs(z, pair_swaps(kp, gt))  # the depth of the member each point is matched to
     losses, weights = [], []
     for k, (i, j) in enumerate(FLIP_PAIRS):

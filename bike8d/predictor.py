@@ -1,9 +1,13 @@
 """Predictor: numpy image + boxes in, SPEC §6 prediction dicts out (nn.Module stays tensor-in/out).
 
-The network regresses T for the camera it was trained with (the SPEC camera P, scaled to the image
-size). For another intrinsics K the regressed camera-frame position is re-read along the same pixel
-ray with depth scaled by the focal-length ratio (an object of the same apparent size is farther for a
-longer focal length): `retarget_translation`.
+Each image comes with a camera {K, C, R} (geometry.camera.Camera; a bare K, or None for the SPEC
+default scaled to the image), and the predictions are in that camera's world frame plus `pose_camera`.
+- A camera-aware network (model.camera_aware) takes the camera as it is.
+- A fixed-camera network regresses T for the camera it was trained with (the SPEC camera P, scaled to
+  the image size). For another intrinsics K the regressed camera-frame position is re-read along the
+  same pixel ray with depth scaled by the focal-length ratio (an object of the same apparent size is
+  farther for a longer focal length): `retarget_translation`; the pose, which that network sees in
+  camera axes, is then carried into the given camera's world (`camera_to_world`).
 """
 
 from __future__ import annotations
@@ -13,6 +17,7 @@ import logging
 import cv2
 import numpy as np
 import torch
+from scipy.spatial.transform import Rotation
 
 from bike8d.errors import Bike8dError
 from bike8d.geometry.camera import DEFAULT_C, Camera
@@ -86,6 +91,34 @@ def pose_camera(pose8d: dict, C: np.ndarray, R_c: np.ndarray | None = None) -> d
     return {"R": (R_c @ R).tolist(), "t": (R_c @ (T - C)).tolist()}
 
 
+def camera_to_world(pose8d: dict, camera: Camera) -> dict:
+    """A pose in camera coordinates (body rotation R_cam, ground keypoint t_cam, as the pose8d fields
+    of a camera at the origin with R = I) -> the pose8d in `camera`'s world: R = R_c^T R_cam,
+    T = C + R_c^T t_cam (SPEC §1); the articulation angles are unchanged."""
+    pose = pose_from_dict(pose8d)
+    R_c = np.asarray(camera.R, float)
+    R = R_c.T @ euler_xyz_to_matrix(pose[list(ROTATION)])
+    pose[list(ROTATION)] = Rotation.from_matrix(R).as_euler("xyz", degrees=True)
+    pose[list(TRANSLATION)] = np.asarray(camera.C, float) + R_c.T @ pose[list(TRANSLATION)]
+    return pose_to_dict(pose)
+
+
+def as_camera(camera, width: int, height: int) -> Camera:
+    """None (the SPEC default scaled to the image), a (3, 3) K (with the SPEC C and R) or a Camera."""
+    if isinstance(camera, Camera):
+        cam = camera
+    else:
+        d = Camera.default(width, height)
+        K = d.K if camera is None else np.asarray(camera, float)
+        cam = Camera(K=K, C=d.C, width=width, height=height)
+    K = np.asarray(cam.K, float)
+    if K.shape != (3, 3) or not np.isfinite(K).all():
+        raise Bike8dError(f"K: expected a finite (3, 3) matrix, got {K.tolist()}")
+    if K[0, 0] <= 0 or K[1, 1] <= 0:
+        raise Bike8dError(f"K: focal lengths must be positive, got fx {K[0, 0]}, fy {K[1, 1]}")
+    return Camera(K=K, C=np.asarray(cam.C, float), width=width, height=height, R=np.asarray(cam.R, float))
+
+
 def _check_image(image) -> np.ndarray:
     image = np.asarray(image)
     if image.ndim != 3 or image.shape[2] != 3 or image.dtype != np.uint8 or 0 in image.shape:
@@ -129,31 +162,28 @@ class Predictor:
         """Args:
             image: (H, W, 3) uint8 RGB.
             boxes: (N, 4) COCO [x, y, w, h] pixels.
-            K: (3, 3) intrinsics of the image; None: the SPEC default camera scaled to the image size.
-        Returns N SPEC §6 dicts (pose8d degrees/metres, keypoints_3d world, keypoints_2d image px,
-        heading, heading_deg, pose_camera).
+            K: the camera: a geometry.camera.Camera {K, C, R}, or a (3, 3) intrinsics matrix (the SPEC
+                C and R), or None: the SPEC default camera scaled to the image size.
+        Returns N SPEC §6 dicts in that camera's world (pose8d degrees/metres, keypoints_3d world,
+        keypoints_2d image px, heading, heading_deg, pose_camera).
         """
         return self.predict_many([(image, boxes, K, image_id)])[0]
 
     def predict_many(self, items) -> list[list[dict]]:
-        """[(image, boxes, K or None, image_id), ...] -> one list of dicts per item; the boxes of all
-        items go through the network `batch_size` at a time (one forward a batch)."""
+        """[(image, boxes, camera (as in predict) or None, image_id), ...] -> one list of dicts per item;
+        the boxes of all items go through the network `batch_size` at a time (one forward a batch)."""
         cfg = self.model.cfg
-        parts, meta = [], []  # per item: inputs; (item index, box, K_train, K)
-        for n, (image, boxes, K, image_id) in enumerate(items):
+        parts, meta = [], []  # per item: inputs; (item index, box, camera, image_id)
+        for n, (image, boxes, camera, image_id) in enumerate(items):
             image, boxes = _check_image(image), _check_boxes(boxes)
             if not len(boxes):
                 continue
             H, W = image.shape[:2]
-            K_train = Camera.default(W, H).K
-            if K is None:
-                log.info("no intrinsics K given: using the SPEC default camera scaled to %dx%d", W, H)
-                K = K_train
-            K = np.asarray(K, float)
-            if K.shape != (3, 3) or not np.isfinite(K).all():
-                raise Bike8dError(f"K: expected a finite (3, 3) matrix, got {K.tolist()}")
+            if camera is None:
+                log.info("no camera given: using the SPEC default camera scaled to %dx%d", W, H)
+            cam = as_camera(camera, W, H)
             parts.append(prepare_inputs(image, boxes, cfg.crop_size, cfg.image_size))
-            meta += [(n, b, K_train, K, image_id) for b in boxes]
+            meta += [(n, b, cam, image_id) for b in boxes]
         results: list[list[dict]] = [[] for _ in items]
         if not meta:
             return results
@@ -167,26 +197,29 @@ class Predictor:
 
     @torch.inference_mode()
     def _forward(self, x: dict, rows) -> list[dict]:
+        aware = self.model.cfg.camera_aware
         boxes = np.array([r[1] for r in rows])
-        K_train = torch.as_tensor(np.array([r[2] for r in rows]), dtype=torch.float32)
+        cams = [r[2] for r in rows]
+        # the camera the network works in: the photo's own (camera-aware) or its training camera
+        nets = cams if aware else [Camera.default(c.width, c.height) for c in cams]
+        t = lambda a: torch.as_tensor(np.array(a), dtype=torch.float32).to(self.device)
+        camera = {"K": t([c.K for c in nets]), "C": t([c.C for c in nets]), "R": t([c.R for c in nets]),
+                  "box": t(boxes), "size": t([[c.width, c.height] for c in nets])}
         x = {k: v.to(self.device) for k, v in x.items()}
-        out = self.model(x["crop"], x["image"], x["box_info"])
-        out = self.model.fit(
-            out,
-            K_train.to(self.device),
-            torch.as_tensor(DEFAULT_C, dtype=torch.float32).expand(len(rows), 3).to(self.device),
-            torch.as_tensor(boxes, dtype=torch.float32).to(self.device),
-        )
-        preds = to_predictions(out, boxes, [r[4] for r in rows], self.model.cfg.crop_size)
+        out = self.model(x["crop"], x["image"], x["box_info"], camera=camera)
+        out = self.model.fit(out, camera["K"], camera["C"], camera["box"], camera["R"])
+        preds = to_predictions(out, boxes, [r[3] for r in rows], self.model.cfg.crop_size)
         kc = out["canonical"].double().cpu().numpy()
-        for p, k, (_, _, Kt, K, _) in zip(preds, kc, rows):
-            if not np.allclose(K, Kt):
+        for p, k, cam, net in zip(preds, kc, cams, nets):
+            if not aware:  # re-read for the photo's K, then carry from camera axes into its world
                 pose = pose_from_dict(p["pose8d"])
-                pose[list(TRANSLATION)] = retarget_translation(pose[None, list(TRANSLATION)], Kt, K)[0]
-                p["pose8d"] = pose_to_dict(pose)
+                pose[list(TRANSLATION)] = retarget_translation(pose[None, list(TRANSLATION)], net.K, cam.K)[0]
+                pose[list(TRANSLATION)] -= DEFAULT_C  # camera coordinates (the training camera has R = I)
+                p["pose8d"] = camera_to_world(pose_to_dict(pose), cam)
+                pose = pose_from_dict(p["pose8d"])
                 p["keypoints_3d"] = np.asarray(repose(k, pose)).tolist()
                 p["heading"] = np.asarray(heading(k, pose)).tolist()
             p["keypoints_3d_canonical"] = k.tolist()
             p["heading_deg"] = float(heading_deg(np.asarray(p["heading"])))
-            p["pose_camera"] = pose_camera(p["pose8d"], DEFAULT_C)
+            p["pose_camera"] = pose_camera(p["pose8d"], cam.C, cam.R)
         return preds

@@ -188,12 +188,13 @@ def figure_qualitative(gt: dict, data_root: str, preds: list[dict], out_png: str
         a, im = anns[pr["image_id"]], imgs[pr["image_id"]]
         K = np.asarray(im.get("camera", {}).get("K", np.eye(3)), float)
         C = np.asarray(im.get("camera", {}).get("C", np.zeros(3)), float)
+        Rc = np.asarray(im.get("camera", {}).get("R") or np.eye(3), float)  # SPEC §5: absent = identity
         rgb = _load_rgb(os.path.join(data_root, im["file_name"]), (im["width"], im["height"]))
         ax = row[0]
         ax.imshow(rgb)
         kp = np.asarray(a["keypoints"], float).reshape(NUM_KEYPOINTS, 3)
         k3e = np.asarray(pr["keypoints_3d"], float)
-        uv_e = np.asarray(project(k3e, K, C))
+        uv_e = np.asarray(project(k3e, K, C, Rc))
         for i, j in SKELETON:
             ax.plot(*uv_e[[i, j]].T, color="red", lw=1)
             if kp[i, 2] > 0 and kp[j, 2] > 0:
@@ -206,7 +207,7 @@ def figure_qualitative(gt: dict, data_root: str, preds: list[dict], out_png: str
             for pose, color, style in ((a["pose8d"], "green", "--"), (pr["pose8d"], "red", "-")):
                 R, T = _pose_RT(pose)
                 corners = box_corners(make_box(b["min"], b["max"], R, T))  # (8, 3) world
-                _draw_box(ax, np.asarray(project(corners, K, C)), color, style)
+                _draw_box(ax, np.asarray(project(corners, K, C, Rc)), color, style)
         for kps, h, color in ((a.get("keypoints_3d"), None, "blue"), (k3e, pr.get("heading"), "red")):
             if kps is None:
                 continue
@@ -220,7 +221,7 @@ def figure_qualitative(gt: dict, data_root: str, preds: list[dict], out_png: str
                 continue
             base = kps[9]
             tip = base + 0.8 * np.asarray(h, float)
-            uv = np.asarray(project(np.stack([base, tip]), K, C))
+            uv = np.asarray(project(np.stack([base, tip]), K, C, Rc))
             arrow = {"arrowstyle": "->", "color": color, "lw": 1.5}
             ax.annotate("", xy=uv[1], xytext=uv[0], arrowprops=arrow)
         x, y, w, h = a["bbox"]  # zoom on the box (square, 30 % margin), as the paper's figure

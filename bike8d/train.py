@@ -173,7 +173,7 @@ def _to(batch: dict, device, channels_last: bool) -> dict:
 def synthetic_step(model, optimizer, batch: dict, cfg: Config) -> dict[str, torch.Tensor]:
     net = _unwrap(model)
     model.train()
-    out = model(batch["crop"], batch["image"], batch["box_info"])
+    out = model(batch["crop"], batch["image"], batch["box_info"], camera=batch)
     terms = compute_losses(
         out, batch, cfg.loss, net.kappa_mu, net.cfg.delta_scale_m, pairs=net.cfg.keypoint_pairs
     )
@@ -190,7 +190,7 @@ def real_step(model, optimizer, batch: dict, cfg: Config) -> dict[str, torch.Ten
     """beta5 L_2DK + beta7 L_aux on a real batch, updating only the REAL_GROUPS modules."""
     net = _unwrap(model)
     set_real_mode(net)
-    out = model(batch["crop"], batch["image"], batch["box_info"], real=True)
+    out = model(batch["crop"], batch["image"], batch["box_info"], real=True, camera=batch)
     terms = compute_losses(out, batch, cfg.loss, real=True, pairs=net.cfg.keypoint_pairs)
     if not terms:
         return {}

@@ -60,7 +60,7 @@ def full_run(sets, tmp_path_factory):
 
 
 # --- configs ---------------------------------------------------------------------------------------
-@pytest.mark.parametrize("name", ["paper", "cpu", "quick"])
+@pytest.mark.parametrize("name", ["paper", "cpu", "quick", "wild"])
 def test_shipped_configs_load(name):
     cfg = load_config(ROOT / "configs" / f"{name}.yaml")
     assert isinstance(cfg, Config)
@@ -314,12 +314,14 @@ def test_ddp_two_processes(sets, tmp_path):
     assert json.loads((tmp_path / "ddp" / "metrics.json").read_text())["n"] == 6
 
 
-@pytest.mark.parametrize("pairs", ["depth", "axial"])
-def test_past_the_paper_options_train_evaluate_and_predict(sets, tmp_path, pairs):
-    """Heatmap head + heat/near terms + pair naming + test-time fit, end to end on the tiny sets."""
+@pytest.mark.parametrize("pairs, camera_aware", [("depth", False), ("axial", False), ("axial", True)])
+def test_past_the_paper_options_train_evaluate_and_predict(sets, tmp_path, pairs, camera_aware):
+    """Heatmap head + heat/near terms + pair naming + test-time fit (+ the camera-aware mode), end to end
+    on the tiny sets (real batches included)."""
     synth, real = sets
     model = {
         **TINY_MODEL,
+        "camera_aware": camera_aware,
         "keypoint_head": "heatmap",
         "heatmap_upsample": 2,
         "keypoint_pairs": pairs,

@@ -72,7 +72,8 @@ def sample_camera(rng: np.random.Generator, centre: np.ndarray, ground_y: float)
         dist = math.exp(rng.uniform(math.log(DISTANCE_M[0]), math.log(DISTANCE_M[1])))
         half = math.degrees(math.atan((1 + 2 * EDGE_MARGIN) * math.tan(math.radians(hfov) / 2)))
         bearing = math.radians(yaw + rng.uniform(-half, half))
-        C = np.array([centre[0] - dist * math.sin(bearing), ground_y - height, centre[2] - dist * math.cos(bearing)])
+        C = np.array([centre[0] - dist * math.sin(bearing), ground_y - height,
+                      centre[2] - dist * math.cos(bearing)])
         cam = Camera(K=K, C=C, width=W, height=H, R=camera_rotation(yaw, pitch, roll))
         xc = cam.to_camera(centre)
         if xc[2] <= 0.5:

@@ -183,6 +183,8 @@ def _image(im, where: str) -> Image:
     if "K" not in cam:
         raise Bike8dError(f"{where}.camera: missing field 'K'")
     K = as_array(cam["K"], (3, 3), f"{where}.camera.K")
+    if K[0, 0] <= 0 or K[1, 1] <= 0:
+        raise Bike8dError(f"{where}.camera.K: focal lengths must be positive, got fx {K[0, 0]}, fy {K[1, 1]}")
     # SPEC §1: C absent is the default centre, R absent the identity
     C = DEFAULT_C.copy() if cam.get("C") is None else as_array(cam["C"], (3,), f"{where}.camera.C")
     R = np.eye(3) if cam.get("R") is None else _rotation(cam["R"], f"{where}.camera.R")
@@ -221,6 +223,12 @@ def _sample(a, images: dict[int, Image], where: str) -> Sample:
     for f in ("keypoints_3d", "keypoints_3d_canonical"):
         if a.get(f) is not None:
             setattr(s, f, as_array(a[f], (NUM_KEYPOINTS, 3), f"{where}.{f}"))
+    if s.keypoints_3d is not None:
+        z = (s.keypoints_3d - s.C) @ s.R[2]  # camera depth of each keypoint
+        if (z <= 0).all():
+            raise Bike8dError(f"{where}.keypoints_3d: the bicycle is behind the camera of image {iid} "
+                              f"(camera depth {z.max():.3f} m at most; C {s.C.tolist()}, R's optical axis "
+                              f"{np.round(s.R[2], 4).tolist()})")
     if a.get("box3d_canonical") is not None:
         s.box3d_canonical = _box3d(a["box3d_canonical"], f"{where}.box3d_canonical")
     return s
@@ -264,11 +272,13 @@ def read_coco_boxes(doc: dict, source: str) -> tuple[dict[int, tuple[str, int, i
     """The boxes of a SPEC §5 document (checked by parse_coco).
 
     Returns:
-        images: {image id: (file_name as written, width, height)};
+        images: {image id: (file_name as written, width, height, Camera or None when the image has none)};
         boxes: one (image id, bbox [x, y, w, h], bbox_bicycle [x, y, w, h] or None) per annotation.
     """
     coco = parse_coco(doc, source)
-    images = {iid: (im.file_name, im.width, im.height) for iid, im in coco.images.items()}
+    images = {iid: (im.file_name, im.width, im.height, None if im.default_camera else
+                    Camera(K=im.K, C=im.C, width=im.width, height=im.height, R=im.R))
+              for iid, im in coco.images.items()}
     boxes = [(s.image_id, s.bbox.tolist(), None if s.bbox_bicycle is None else s.bbox_bicycle.tolist())
              for s in coco.samples]
     return images, boxes

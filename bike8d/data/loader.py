@@ -6,7 +6,8 @@ Items are dicts of tensors (collated by torch's default collate):
     box_info (4,)               CLIFF box numbers (geometry.box_info)
     box (4,)                    the box [x, y, w, h] on the image, pixels
     kp2d (11, 2), vis (11,)     keypoints in normalised crop coordinates and their visibility
-    K (3, 3), C (3,)            camera
+    K (3, 3), C (3,), R (3, 3)  camera (R world -> camera, SPEC §1)
+    size (2,)                   the image's width and height, pixels
     pose (8,), canonical (11, 3), keypoints_3d (11, 3)   synthetic only (zeros on real items)
     index ()                    the sample's index in its list
 Samples are addressed as (index, seed): every random choice of an item (background, appearance
@@ -73,11 +74,19 @@ def _read(path: str, mode: str) -> np.ndarray:
         raise Bike8dError(f"image {path}: cannot be read ({e})") from None
 
 
+MIRROR = np.diag([-1.0, 1.0, 1.0])  # x -> -x: the camera of a horizontally flipped image
+
+
 def _targets(sample, W: int, H: int, crop_size: int, flip: bool) -> dict:
-    """Everything but the pixels: box numbers, crop keypoints, camera, 3D fields (zeros on real samples)."""
+    """Everything but the pixels: box numbers, crop keypoints, camera, 3D fields (zeros on real samples).
+    A flipped sample's camera is mirrored too (principal point u -> W - u, R -> M R M with M = MIRROR):
+    the view numbers of a camera-aware network then describe the flipped image."""
     box = np.asarray(sample.bbox, np.float64).copy()
     kp = np.asarray(sample.keypoints, np.float64).copy()  # (11, 3)
+    K, R = np.asarray(sample.K, np.float64).copy(), np.asarray(sample.R, np.float64)
     if flip:
+        K[0, 2] = W - K[0, 2]
+        R = MIRROR @ R @ MIRROR
         box[0] = W - box[0] - box[2]
         seen = kp[:, 2] > 0
         kp[seen, 0] = W - kp[seen, 0]
@@ -90,8 +99,10 @@ def _targets(sample, W: int, H: int, crop_size: int, flip: bool) -> dict:
         "box": torch.from_numpy(box.astype(np.float32)),
         "kp2d": torch.from_numpy(kp2d.astype(np.float32)),
         "vis": torch.from_numpy(kp[:, 2].astype(np.float32)),
-        "K": torch.from_numpy(np.asarray(sample.K, np.float32)),
+        "K": torch.from_numpy(K.astype(np.float32)),
         "C": torch.from_numpy(np.asarray(sample.C, np.float32)),
+        "R": torch.from_numpy(R.astype(np.float32)),
+        "size": torch.tensor([float(W), float(H)]),
         "pose": torch.zeros(8),
         "canonical": torch.from_numpy(zeros3),
         "keypoints_3d": torch.from_numpy(zeros3.copy()),
@@ -177,8 +188,10 @@ class SyntheticDataset(torch.utils.data.Dataset):
 
     def _background(self, rng: np.random.Generator, W: int, H: int) -> np.ndarray:
         bw, bh = self._bg_size(W, H)
-        if self._bank and self._bank[0].shape[:2] == (bh, bw):
+        if self._bank:  # images of another size (random cameras) get the bank's picture resized
             bg = self._bank[int(rng.integers(len(self._bank)))]
+            if bg.shape[:2] != (bh, bw):
+                bg = cv2.resize(bg, (bw, bh), interpolation=cv2.INTER_LINEAR)
             return bg[:, ::-1] if rng.random() < 0.5 else bg
         return self.backgrounds.sample(rng, bw, bh)
 

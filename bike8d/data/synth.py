@@ -62,7 +62,7 @@ PAPER_TOTAL = PAPER_BIKES * PAPER_POSES_PER_BIKE + PAPER_CYCLISTS_TRAIN + PAPER_
 POSE_DECIMALS = 6  # poses are rounded before rendering, so the stored pose is exactly the rendered one
 MAX_POSE_TRIES = 20  # redraw a pose (same frame RNG) until the bicycle is in view
 MIN_KEYPOINTS_INSIDE = 8  # "in view": this many keypoints inside the image and a non-empty foreground
-MIN_BOX_PX = 32  # random cameras: the bicycle's box side at least this many pixels (KITTI counts 25 px and up)
+MIN_BOX_PX = 32  # random cameras: the bicycle's box side at least this, pixels (KITTI counts 25 px and up)
 GOLDEN = (math.sqrt(5.0) - 1.0) / 2.0  # low-discrepancy split sequence
 PNG_COMPRESS_LEVEL = 3
 WRITE_QUEUE = 2  # frames rendered but not yet stored, at most
@@ -143,7 +143,8 @@ class SynthConfig:
         if self.camera not in CAMERAS:
             raise Bike8dError(f"--camera: one of {list(CAMERAS)}, got {self.camera!r}")
         if not 0.0 <= self.random_camera_fraction <= 1.0:
-            raise Bike8dError(f"--random-camera-fraction: must be in [0, 1], got {self.random_camera_fraction}")
+            raise Bike8dError(
+                f"--random-camera-fraction: must be in [0, 1], got {self.random_camera_fraction}")
         if self.preset == "paper" and self.camera != "spec":
             raise Bike8dError("--preset paper renders through the paper's camera; leave out --camera")
 

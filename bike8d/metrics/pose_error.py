@@ -54,13 +54,16 @@ def keypoint_errors_2d(uv_est, uv_gt) -> np.ndarray:
     return np.linalg.norm(np.asarray(uv_est, float) - np.asarray(uv_gt, float), axis=-1)
 
 
-def project_keypoints(k_world, K, C) -> np.ndarray:
-    """Project world keypoints (..., 11, 3) with K (..., 3, 3), C (..., 3) -> pixels (..., 11, 2).
+def project_keypoints(k_world, K, C, R=None) -> np.ndarray:
+    """Project world keypoints (..., 11, 3) with K (..., 3, 3), C (..., 3), R (..., 3, 3) or None (the
+    identity) -> pixels (..., 11, 2).
 
     Points at or behind the camera plane get +inf pixels (they can never count as hits).
     """
-    uv = np.asarray(project(np.asarray(k_world, float), np.asarray(K, float), np.asarray(C, float)))
-    behind = np.asarray(depth(np.asarray(k_world, float), np.asarray(C, float))) <= 0  # (..., 11)
+    X, C = np.asarray(k_world, float), np.asarray(C, float)
+    R = None if R is None else np.asarray(R, float)
+    uv = np.asarray(project(X, np.asarray(K, float), C, R))
+    behind = np.asarray(depth(X, C, R)) <= 0  # (..., 11)
     uv[behind] = np.inf
     return uv
 

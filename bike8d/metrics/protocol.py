@@ -157,7 +157,8 @@ def evaluate(gt: dict, preds: list, split: str | None = None, *, gt_source: str 
 
     uv_proj = project_keypoints(np.array([p.keypoints_3d for p in P]).reshape(-1, 11, 3),
                                 np.array([s.K for s in G]).reshape(-1, 3, 3),
-                                np.array([s.C for s in G]).reshape(-1, 3))  # (N, 11, 2)
+                                np.array([s.C for s in G]).reshape(-1, 3),
+                                np.array([s.R for s in G]).reshape(-1, 3, 3))  # (N, 11, 2)
     ar, e_img, e_crop = ar2d(uv_proj)
     for r, ei, ec, v in zip(records, e_img, e_crop, vis):
         r["err2d_image_px"] = float(ei[v].mean()) if v.any() else None

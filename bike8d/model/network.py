@@ -20,6 +20,14 @@ theta_p + 180 deg (the two pedals swap), so a single (cos, sin) regressed under 
 collapses towards zero. With `pedal_double_angle` Dec_ps also predicts (cos, sin) of 2 theta_p, which
 is unambiguous; theta_p is the half-turn of it nearest the single-angle estimate. L_ps supervises both.
 
+Camera-aware mode (`camera_aware`, geometry.viewing): the box numbers are the view numbers (box centre
+and side over the focal length, aspect, ray elevation, camera roll, truncation) instead of CLIFF's
+image-relative four; Dec_R's yaw is allocentric (relative to the bearing psi of the ray through the box
+centre) and turned into the world's by psi; Dec_T predicts the ground keypoint's place in the box and
+its focal-normalised depth, turned into a world position through the per-sample camera {K, C, R}.
+The world pose, keypoints and heading that come out are those of the fixed-camera network, so the
+losses and the fit do not change.
+
 Box gain: L_K / L_T see 1024 batch-normalised latents and 4 box numbers of order 1. With default
 initialisation the box numbers move a hidden unit ~sqrt(1024 / 4) = 16x less than the latents, and Adam
 grows their weights by ~lr a step, so on a from-scratch CPU run the translation stayed at the domain
@@ -33,6 +41,7 @@ import torch
 from torch import nn
 
 from bike8d.errors import Bike8dError
+from bike8d.geometry.viewing import VIEW_INFO_DIM, decode_translation, ray_yaw, view_info
 from bike8d.kinematics.fit import (
     ARTICULATIONS,
     assign_pairs,
@@ -82,6 +91,15 @@ def _resolve_half_turn(half_deg: torch.Tensor, full_deg: torch.Tensor) -> torch.
 
 def _unit(v: torch.Tensor, eps: float = 1e-6) -> torch.Tensor:
     return v / v.norm(dim=-1, keepdim=True).clamp_min(eps)
+
+
+def _turn(v: torch.Tensor, deg: torch.Tensor) -> torch.Tensor:
+    """(B, 2) (cos, sin) vectors turned by deg (B,): the angle a becomes a + deg."""
+    c, s = torch.cos(torch.deg2rad(deg)), torch.sin(torch.deg2rad(deg))
+    return torch.stack([c * v[:, 0] - s * v[:, 1], s * v[:, 0] + c * v[:, 1]], -1)
+
+
+CAMERA_KEYS = ("K", "C", "R", "box", "size")  # the per-sample camera a camera-aware forward needs
 
 
 class Bike8dNet(nn.Module):
@@ -140,13 +158,16 @@ class Bike8dNet(nn.Module):
         ]
 
     def forward(
-        self, crop: torch.Tensor, image: torch.Tensor, box_info: torch.Tensor, real: bool = False
+        self, crop: torch.Tensor, image: torch.Tensor, box_info: torch.Tensor, real: bool = False,
+        camera: dict[str, torch.Tensor] | None = None,
     ) -> dict[str, torch.Tensor]:
         """Args:
             crop: (B, 3, S, S) crop I_b, uint8 or float in [0, 1].
             image: (B, 3, F, F) resized full image I, same.
-            box_info: (B, 4) the CLIFF box numbers (geometry.box_info).
+            box_info: (B, 4) the CLIFF box numbers (geometry.box_info); unused when camera-aware.
             real: compute only the heads a real batch trains (kp2d, aux).
+            camera: the per-sample camera, CAMERA_KEYS: K (B, 3, 3), C (B, 3), R (B, 3, 3), box (B, 4)
+                COCO, size (B, 2) image W, H -- needed by a camera-aware network, unused otherwise.
         Returns a dict: kp2d (B, 11, 2) normalised crop coords, aux (B, 2) normalised box centre, and
         unless real: pose (B, 8) degrees/metres, pose_norm (B, 8) domain-normalised (periodic angles:
         wrapped angle / 180), theta_y_vec / theta_p_vec (B, 2) unit (cos, sin), delta_norm (B, 11, 3)
@@ -157,7 +178,13 @@ class Bike8dNet(nn.Module):
             crop = crop.float() / 255
         if image.dtype == torch.uint8:
             image = image.float() / 255
-        box_info = box_info.float() * self.cfg.box_info_gain  # (B, 4)
+        if self.cfg.camera_aware:
+            if camera is None or any(k not in camera for k in CAMERA_KEYS):
+                raise Bike8dError(
+                    f"a camera-aware network needs the camera {list(CAMERA_KEYS)} of each sample")
+            camera = {k: camera[k].to(torch.float64) for k in CAMERA_KEYS}
+            box_info = view_info(camera["box"], camera["K"], camera["R"], camera["size"])
+        box_info = box_info.float() * self.cfg.box_info_gain  # (B, 4) or (B, VIEW_INFO_DIM)
         heat = self.cfg.keypoint_head == "heatmap"
         feats_k = self.encoder_k.features(crop) if heat else [self.encoder_k(crop)]  # [..., (B, C, h, h)]
         zk = self.adaptor_k(feats_k[-1])  # (B, latent_dim)
@@ -178,12 +205,21 @@ class Bike8dNet(nn.Module):
         if real:
             return out
         f_t = self.l_t(zt, box_info)  # (B, feature_dim)
-        t_norm = torch.tanh(self.dec_t(f_t + f_k))  # (B, 3)
+        t_out = torch.tanh(self.dec_t(f_t + f_k))  # (B, 3): domain-normalised T, or the translation code
         f_h = f_k
         if self.cfg.heads_see_keypoints:  # where the pedals and bars are seen, as numbers
             f_h = torch.cat([f_k, kp2d.detach().flatten(1).to(f_k.dtype) * self.cfg.keypoint_gain], 1)
         r = self.dec_r(f_h)  # (B, 4): theta_x, cos/sin theta_y, theta_z
         ps = self.dec_ps(f_h)  # (B, 3 or 5): cos/sin theta_p, [cos/sin 2 theta_p,] theta_s
+        if self.cfg.camera_aware:  # allocentric yaw -> the world's; translation code -> world T
+            psi = ray_yaw(camera["box"], camera["K"], camera["R"]).to(r.dtype)  # (B,) degrees
+            r = torch.cat([r[:, :1], _turn(r[:, 1:3], psi), r[:, 3:]], 1)
+            T = decode_translation(t_out.double(), camera["K"], camera["C"], camera["R"], camera["box"])
+            sl = slice(T_X, T_Z + 1)
+            t_norm = ((T - T.new_tensor(DOMAIN_CENTRE[sl])) / T.new_tensor(DOMAIN_HALF[sl])).to(t_out.dtype)
+            out["t_code"] = t_out
+        else:
+            t_norm = t_out
         vy, vp = _unit(r[:, 1:3]), _unit(ps[:, 0:2])
         theta_p = _vec_to_deg(ps[:, 0:2])  # (B,) degrees
         if self.cfg.pedal_double_angle:
@@ -212,11 +248,13 @@ class Bike8dNet(nn.Module):
         return out
 
 
-    def fit(self, out: dict, K: torch.Tensor, C: torch.Tensor, box: torch.Tensor) -> dict:
+    def fit(self, out: dict, K: torch.Tensor, C: torch.Tensor, box: torch.Tensor,
+            R: torch.Tensor | None = None) -> dict:
         """Test-time fit to Dec_2DK's keypoints (kinematics.fit): the angles of model.fit_articulation by
         grid search, then with model.fit_pose all eight parameters; identity-free pairs get their SPEC
         names from the fitted pose. Returns a new output dict (pose, kp2d, keypoints_3d, heading), or
-        `out` itself when there is nothing to do. K (B, 3, 3), C (B, 3): the camera; box (B, 4) COCO."""
+        `out` itself when there is nothing to do. K (B, 3, 3), C (B, 3), R (B, 3, 3) or None (identity):
+        the camera; box (B, 4) COCO."""
         cfg = self.cfg
         if not cfg.fit_articulation and not cfg.fit_pose and cfg.keypoint_pairs == "named":
             return out
@@ -245,6 +283,7 @@ class Bike8dNet(nn.Module):
                 prior_deg=cfg.fit_prior_deg,
                 pairs=pairs,
                 swap_penalty=penalty,
+                R=R,
             )
         if cfg.fit_pose:
             pose = refine_pose(
@@ -257,11 +296,12 @@ class Bike8dNet(nn.Module):
                 cfg.fit_pose_prior,
                 sigma=cfg.fit_sigma,
                 symmetric=cfg.keypoint_pairs != "named",
+                R=R,
             )
         pose = pose.to(out["pose"].dtype)
         bike = self.bicycle(pose, canonical - self.kappa_mu)
         if cfg.keypoint_pairs != "named":  # the pose says which pedal and which handle is which
-            ref = project_to_crop(bike.canonical, pose, K, C, box).to(kp2d.dtype)
+            ref = project_to_crop(bike.canonical, pose, K, C, box, R=R).to(kp2d.dtype)
             kp2d = assign_pairs(kp2d, ref)
         return {**out, "pose": pose, "kp2d": kp2d, "keypoints_3d": bike.keypoints_3d, "heading": bike.heading}
 
@@ -301,7 +341,7 @@ def build_network(cfg: NetworkConfig, kappa_mu: torch.Tensor | None = None) -> B
     adaptor_t = Adaptor(
         encoder_t.out_channels, lat_t, cfg.adaptor_channels, cfg.adaptor_t_size, cfg.latent_dim
     )
-    d_in = cfg.latent_dim + BOX_INFO_DIM
+    d_in = cfg.latent_dim + (VIEW_INFO_DIM if cfg.camera_aware else BOX_INFO_DIM)
     l_k = MidStage(d_in, cfg.mid_hidden, cfg.feature_dim, cfg.dropout)
     l_t = MidStage(d_in, cfg.mid_hidden, cfg.feature_dim, cfg.dropout)
     f, h = cfg.feature_dim, cfg.head_hidden

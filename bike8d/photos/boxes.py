@@ -33,10 +33,12 @@ class Box:
 
 @dataclass
 class Detections:
-    """Boxes by file name (relative to the photo folder, '/'-separated) and the dataset's image ids."""
+    """Boxes by file name (relative to the photo folder, '/'-separated), the dataset's image ids and the
+    cameras its images carry (geometry.camera.Camera; SPEC §5)."""
 
     boxes: dict[str, list[Box]] = field(default_factory=dict)
     image_ids: dict[str, int] = field(default_factory=dict)
+    cameras: dict[str, object] = field(default_factory=dict)
 
 
 def parse_box(text: str) -> tuple[float, float, float, float]:
@@ -141,9 +143,11 @@ def _from_dataset(doc: dict, path: str, box_kind: str) -> Detections:
 
     images, boxes = read_coco_boxes(doc, path)
     det = Detections()
-    for image_id, (file_name, _, _) in images.items():
+    for image_id, (file_name, _, _, camera) in images.items():
         det.image_ids[_norm(file_name)] = image_id
         det.boxes.setdefault(_norm(file_name), [])
+        if camera is not None:
+            det.cameras[_norm(file_name)] = camera
     for image_id, bbox, bbox_bicycle in boxes:
         xywh = bbox_bicycle if box_kind == "bicycle" and bbox_bicycle is not None else bbox
         det.boxes[_norm(images[image_id][0])].append(Box(xywh=tuple(xywh), kind=box_kind))

@@ -15,7 +15,7 @@ import numpy as np
 from PIL import Image, ImageDraw, ImageFont
 
 from bike8d.geometry.box3d import box_corners, make_box
-from bike8d.geometry.camera import DEFAULT_C, project
+from bike8d.geometry.camera import Camera, project
 from bike8d.geometry.rotation import euler_xyz_to_matrix
 from bike8d.kinematics.keypoints import (
     FRONT_WHEEL_CENTER,
@@ -62,13 +62,13 @@ def _font(size: int):
         return ImageFont.load_default()
 
 
-def _in_front(X: np.ndarray, C: np.ndarray) -> bool:
-    return bool((np.asarray(X)[..., 2] - C[2] > 0.05).all())
+def _in_front(X: np.ndarray, camera: Camera) -> bool:
+    return bool((camera.to_camera(X)[..., 2] > 0.05).all())
 
 
-def overlay(rgb: np.ndarray, preds: list[dict], K: np.ndarray, canonicals: list[np.ndarray],
-            C: np.ndarray = DEFAULT_C) -> Image.Image:
-    """The photo (downscaled to MAX_SIDE) with every prediction drawn on it."""
+def overlay(rgb: np.ndarray, preds: list[dict], camera: Camera, canonicals: list[np.ndarray]) -> Image.Image:
+    """The photo (downscaled to MAX_SIDE) with every prediction (in `camera`'s world) drawn on it."""
+    K, C, R = camera.K, camera.C, camera.R
     H, W = rgb.shape[:2]
     s = min(1.0, MAX_SIDE / max(H, W))
     small = cv2.resize(rgb, (max(1, round(W * s)), max(1, round(H * s))), interpolation=cv2.INTER_AREA) \
@@ -83,12 +83,12 @@ def overlay(rgb: np.ndarray, preds: list[dict], K: np.ndarray, canonicals: list[
         d.rectangle([x, y, x + w, y + h], outline=col, width=lw)
         kp3 = np.asarray(p["keypoints_3d"])
         corners = posed_box_corners(p, kc)
-        if _in_front(corners, C):
-            uv = project(corners, K, C) * s
+        if _in_front(corners, camera):
+            uv = project(corners, K, C, R) * s
             for a, b in BOX_EDGES:
                 d.line([tuple(uv[a]), tuple(uv[b])], fill=(255, 255, 255), width=max(1, lw // 2))
-        if _in_front(kp3, C):
-            uv = project(kp3, K, C) * s
+        if _in_front(kp3, camera):
+            uv = project(kp3, K, C, R) * s
             for a, b in SKELETON:
                 d.line([tuple(uv[a]), tuple(uv[b])], fill=col, width=lw)
             r = lw + 1
@@ -96,12 +96,12 @@ def overlay(rgb: np.ndarray, preds: list[dict], K: np.ndarray, canonicals: list[
                 d.ellipse([u - r, v - r, u + r, v + r], fill=col, outline=(0, 0, 0))
             g = kp3[GROUND]
             tip = g + HEADING_LENGTH * np.asarray(p["heading"]) * [1, 0, 1]  # along the ground
-            if _in_front(tip[None], C):
-                a, b = project(np.stack([g, tip]), K, C) * s
+            if _in_front(tip[None], camera):
+                a, b = project(np.stack([g, tip]), K, C, R) * s
                 _arrow(d, a, b, (255, 0, 200), lw + 1)
         pose = p["pose8d"]
         text = (f"#{i} heading {p.get('heading_deg', 0):.0f}°  steer {pose['theta_s']:.0f}°  "
-                f"crank {pose['theta_p']:.0f}°  depth {pose['t_z'] - C[2]:.1f} m")
+                f"crank {pose['theta_p']:.0f}°  depth {camera.to_camera(kp3[GROUND])[2]:.1f} m")
         tx, ty = x, max(0, y - font.size - 6)
         bb = d.textbbox((tx, ty), text, font=font)
         d.rectangle([bb[0] - 2, bb[1] - 2, bb[2] + 2, bb[3] + 2], fill=(0, 0, 0))
@@ -123,9 +123,10 @@ def _arrow(d: ImageDraw.ImageDraw, a, b, colour, width: int) -> None:
     d.polygon([tuple(b), tuple(left), tuple(right)], fill=colour)
 
 
-def birds_eye(preds: list[dict], K: np.ndarray, width: int, canonicals: list[np.ndarray], size: int,
-              C: np.ndarray = DEFAULT_C) -> Image.Image:
-    """Top-down view of the ground plane (x right, z up the panel = away from the camera), square `size`."""
+def birds_eye(preds: list[dict], camera: Camera, canonicals: list[np.ndarray], size: int) -> Image.Image:
+    """Top-down view of the world's ground plane around the camera (x right, z up the panel), square
+    `size`; the field-of-view lines are those of a camera without yaw."""
+    K, C, width = camera.K, camera.C, camera.width
     img = Image.new("RGB", (size, size), (28, 30, 34))
     d = ImageDraw.Draw(img)
     font = _font(max(11, size // 45))
@@ -166,10 +167,13 @@ def birds_eye(preds: list[dict], K: np.ndarray, width: int, canonicals: list[np.
     return img
 
 
-def picture(rgb: np.ndarray, preds: list[dict], K: np.ndarray, canonicals: list[np.ndarray]) -> Image.Image:
-    """The photo with its predictions, and the bird's-eye panel to its right."""
-    left = overlay(rgb, preds, K, canonicals)
-    right = birds_eye(preds, K, rgb.shape[1], canonicals, left.height)
+def picture(rgb: np.ndarray, preds: list[dict], camera, canonicals: list[np.ndarray]) -> Image.Image:
+    """The photo with its predictions, and the bird's-eye panel to its right. camera: a Camera, or the
+    (3, 3) K of the SPEC camera's centre and axes."""
+    if not isinstance(camera, Camera):
+        camera = Camera(K=np.asarray(camera, float), width=rgb.shape[1], height=rgb.shape[0])
+    left = overlay(rgb, preds, camera, canonicals)
+    right = birds_eye(preds, camera, canonicals, left.height)
     out = Image.new("RGB", (left.width + right.width, left.height), (0, 0, 0))
     out.paste(left, (0, 0))
     out.paste(right, (left.width, 0))

@@ -139,6 +139,68 @@ def exif_intrinsics(focal_35mm: float, width: int, height: int) -> np.ndarray:
     return intrinsics(f, f, width / 2, height / 2)
 
 
+CAMERA_FILE_KEYS = ({"K", "C", "R"}, {"K", "height", "pitch", "roll", "yaw"})  # the two forms, K optional
+
+
+def _numbers(value, shape: tuple[int, ...], where: str) -> np.ndarray:
+    try:
+        a = np.asarray(value, float)
+    except (TypeError, ValueError):
+        a = np.zeros(0)
+    if a.shape != shape or not np.isfinite(a).all():
+        what = "x".join(map(str, shape)) or "a"
+        raise Bike8dError(f"{where}: expected {what} finite number(s), got {value!r}")
+    return a
+
+
+def read_camera_file(path: str | os.PathLike) -> dict:
+    """A camera JSON file -> {"K": (3, 3) or None, "C": (3,), "R": (3, 3)} (SPEC §1).
+
+    Either `{"K": 3x3, "C": [3], "R": 3x3}` (R world -> camera; C defaults to the SPEC centre, R to the
+    identity) or `{"K": 3x3, "height": m, "pitch": deg, "roll": deg, "yaw": deg}`: a camera `height`
+    metres above the ground plane y = 0, at x = z = 0, pitched down by `pitch` (negative: up), rolled and
+    turned (both default 0; data.cameras.camera_rotation). K may be left out: then it comes from
+    --intrinsics, --fov, EXIF or the default, as without a file. Unknown keys are an error."""
+    import json
+
+    from bike8d.data.cameras import camera_rotation
+    from bike8d.geometry.camera import DEFAULT_C
+
+    try:
+        with open(path) as f:
+            d = json.load(f)
+    except (OSError, json.JSONDecodeError) as e:
+        raise Bike8dError(f"--camera {path}: cannot be read as JSON ({e})") from None
+    if not isinstance(d, dict):
+        raise Bike8dError(f"--camera {path}: expected a JSON object, got {type(d).__name__}")
+    keys = set(d)
+    form = next((f for f in CAMERA_FILE_KEYS if keys <= f), None)
+    if form is None:
+        near = min(CAMERA_FILE_KEYS, key=lambda f: len(keys - f))
+        raise Bike8dError(f"--camera {path}: unknown key(s) {sorted(keys - near)}; a camera file is "
+                          f"{{K, C, R}} or {{K, height, pitch, roll, yaw}} (K optional)")
+    K = None
+    if "K" in d:
+        K = _numbers(d["K"], (3, 3), f"--camera {path}: K")
+        if K[0, 0] <= 0 or K[1, 1] <= 0:
+            raise Bike8dError(f"--camera {path}: K: focal lengths must be positive, got fx {K[0, 0]}, "
+                              f"fy {K[1, 1]}")
+    if form is CAMERA_FILE_KEYS[0]:
+        C = _numbers(d["C"], (3,), f"--camera {path}: C") if "C" in d else DEFAULT_C.copy()
+        R = _numbers(d["R"], (3, 3), f"--camera {path}: R") if "R" in d else np.eye(3)
+        if np.abs(R @ R.T - np.eye(3)).max() > 1e-3 or abs(np.linalg.det(R) - 1) > 1e-3:
+            raise Bike8dError(f"--camera {path}: R is not a rotation matrix (orthonormal, det +1): "
+                              f"{np.round(R, 4).tolist()}")
+    else:
+        if "height" not in d:
+            raise Bike8dError(f"--camera {path}: the {{height, pitch, roll}} form needs 'height' (metres)")
+        h = float(_numbers(d["height"], (), f"--camera {path}: height"))
+        angles = [float(_numbers(d.get(k, 0.0), (), f"--camera {path}: {k}"))
+                  for k in ("yaw", "pitch", "roll")]
+        C, R = np.array([0.0, -h, 0.0]), camera_rotation(*angles)
+    return {"K": K, "C": C, "R": R}
+
+
 def camera_for(photo: Photo, K: np.ndarray | None = None, fov: float | None = None) -> tuple[np.ndarray, str]:
     """-> (K (3, 3), source): "intrinsics", "fov", "exif" or "default" (SPEC §1, scaled to the image)."""
     if K is not None:

@@ -8,7 +8,12 @@ is not usable, is reported on one line and skipped; the others are still predict
 with a summary and a non-zero exit. Outputs are written atomically:
 
     OUT/predictions.json   SPEC §6 list (+ file_name, score, box_kind, heading_deg, pose_camera)
-    OUT/run.json           the model, each photo's size and camera K with where K came from, errors
+    OUT/run.json           the model, each photo's size and camera {K, C, R} with where K came from, errors
+
+Camera: K from --intrinsics, --fov, the photo's EXIF or the SPEC default (camera_for); C and R from
+--camera FILE (images.read_camera_file, which may give K too), else from the image's own `camera` when
+--detections names a COCO dataset whose images carry one (all of K, C, R), else the SPEC's. The
+predictions are in that camera's world frame, with `pose_camera` in its axes.
     OUT/<photo>.png        the picture (photos.draw), unless vis=False
 """
 
@@ -24,6 +29,7 @@ from tqdm import tqdm
 
 from bike8d.atomic import atomic_path, write_json_atomic
 from bike8d.errors import Bike8dError
+from bike8d.geometry.camera import Camera
 from bike8d.photos.boxes import BOX_KINDS, Box, Detections, check_box, read_detections
 from bike8d.photos.draw import picture
 from bike8d.photos.images import camera_for, list_images, load_image
@@ -43,6 +49,7 @@ class PredictOptions:
     model: str | None = None  # checkpoint or run folder; None: the shipped model
     K: np.ndarray | None = None
     fov: float | None = None
+    camera: dict | None = None  # --camera FILE: {"K": (3, 3) or None, "C": (3,), "R": (3, 3)}
     box_kind: str = "cyclist"
     vis: bool = True
     batch_size: int = 16
@@ -95,11 +102,11 @@ class _Run:
                 p["box_kind"] = b.kind
             self.predictions += preds
             entry = {"id": iid, "file_name": name, "width": photo.width, "height": photo.height,
-                     "camera": {"K": np.asarray(K).tolist()}, "camera_source": source,
+                     "camera": {"K": np.asarray(K.K).tolist(), "C": np.asarray(K.C).tolist(),
+                                "R": np.asarray(K.R).tolist()}, "camera_source": source,
                      "boxes": len(boxes)}
             if self.opts.vis:
-                pic = picture(photo.rgb, preds, np.asarray(K), [np.asarray(p["keypoints_3d_canonical"])
-                                                                  for p in preds])
+                pic = picture(photo.rgb, preds, K, [np.asarray(p["keypoints_3d_canonical"]) for p in preds])
                 path = self.out / _picture_name(name)
                 with atomic_path(path, suffix=".png") as tmp:
                     pic.save(tmp, format="PNG")
@@ -107,6 +114,21 @@ class _Run:
                 self.pictures.append(str(path))
             self.images.append(entry)
         self.pending, self.n_boxes = [], 0
+
+
+def _camera(photo, name: str, opts: PredictOptions, detections: Detections | None) -> tuple[Camera, str]:
+    """The photo's camera and where its K came from (module docstring)."""
+    W, H = photo.width, photo.height
+    if opts.camera is not None:
+        K, source = ((opts.camera["K"], "camera file") if opts.camera["K"] is not None
+                     else camera_for(photo, opts.K, opts.fov))
+        cam = Camera(K=np.asarray(K, float), C=opts.camera["C"], R=opts.camera["R"], width=W, height=H)
+        return cam, source
+    if detections is not None and name in detections.cameras and opts.K is None and opts.fov is None:
+        c = detections.cameras[name]
+        return Camera(K=c.K, C=c.C, R=c.R, width=W, height=H), "dataset"
+    K, source = camera_for(photo, opts.K, opts.fov)
+    return Camera(K=np.asarray(K, float), width=W, height=H), source
 
 
 def predict_photos(paths: list[str], out: str | os.PathLike, opts: PredictOptions) -> dict:
@@ -168,12 +190,12 @@ def predict_photos(paths: list[str], out: str | os.PathLike, opts: PredictOption
                     boxes.append(b)
                 except Bike8dError as e:
                     run.errors.append(str(e))
-            K, source = camera_for(photo, opts.K, opts.fov)
+            camera, source = _camera(photo, name, opts, detections)
         except Bike8dError as e:
             run.errors.append(str(e))
             continue
-        log.info("%s: %d box(es), camera K from %s (fx %.0f px)", name, len(boxes), source, K[0, 0])
-        run.add(image_id, name, photo, K, source, boxes)
+        log.info("%s: %d box(es), camera K from %s (fx %.0f px)", name, len(boxes), source, camera.K[0, 0])
+        run.add(image_id, name, photo, camera, source, boxes)
     run.flush()
     write_json_atomic(out / "predictions.json", run.predictions)
     summary = {"model": predictor.meta.get("path"), "box_source": ["--box", "--detections", "--detector"][

@@ -23,6 +23,7 @@ cost the region's pixels, not the image's: a bicycle 12 m away fills a twentieth
 
 from __future__ import annotations
 
+from collections import OrderedDict
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -154,6 +155,7 @@ def view_projection(camera: Camera, near: float = NEAR, far: float = FAR,
 
 REGION_MARGIN = 2  # pixels around the projected bounding boxes
 REGION_QUANTUM = 64  # framebuffers are allocated in multiples of this many pixels (few distinct sizes)
+MAX_TARGETS = 6  # framebuffer sets kept (least recently used released): random cameras vary the size
 
 
 def frame_region(camera: Camera, boxes: np.ndarray, margin: int = REGION_MARGIN) -> tuple[int, int, int, int]:
@@ -280,14 +282,16 @@ class Renderer:
         self.samples = max(1, min(int(samples), ctx.max_samples)) if samples > 1 else 0
         self.shade_prog = ctx.program(vertex_shader=_VERTEX, fragment_shader=_SHADE)
         self.geom_prog = ctx.program(vertex_shader=_VERTEX, fragment_shader=_GEOMETRY)
-        self._targets: dict[tuple[int, int], tuple] = {}
+        self._targets: OrderedDict[tuple[int, int], tuple] = OrderedDict()
 
     def _target(self, w: int, h: int) -> tuple:
         """Framebuffers (multisampled colour, resolved colour, geometry) of at least w x h, by quantum."""
         q = REGION_QUANTUM
         size = (max(q, -(-w // q) * q), max(q, -(-h // q) * q))
         t = self._targets.get(size)
-        if t is None:
+        if t is not None:
+            self._targets.move_to_end(size)
+        else:
             ctx = self.ctx
             t = (ctx.framebuffer(color_attachments=[ctx.renderbuffer(size, 4, samples=self.samples)],
                                  depth_attachment=ctx.depth_renderbuffer(size, samples=self.samples)),
@@ -295,6 +299,12 @@ class Renderer:
                  ctx.framebuffer(color_attachments=[ctx.renderbuffer(size, 2, dtype="f4")],
                                  depth_attachment=ctx.depth_renderbuffer(size)))
             self._targets[size] = t
+            if len(self._targets) > MAX_TARGETS:
+                for fbo in self._targets.popitem(last=False)[1]:
+                    for a in (*fbo.color_attachments, fbo.depth_attachment):
+                        if a is not None:
+                            a.release()
+                    fbo.release()
         return t
 
     def upload(self, mesh) -> GpuMesh:
@@ -314,7 +324,7 @@ class Renderer:
         lighting = lighting or Lighting()
         W, H = camera.width, camera.height
         if region is None:
-            region = frame_region(camera, np.stack([it.world_corners() for it in items])) if items else (0,) * 4
+            region = _items_region(camera, items)
         x0, y0, x1, y1 = region
         rgba = np.zeros((H, W, 4), np.uint8)
         depth = np.full((H, W), np.inf, np.float32)
@@ -381,14 +391,15 @@ class Renderer:
 
         camera = camera or self.camera
         mask = np.zeros((camera.height, camera.width), bool)
-        region = frame_region(camera, np.stack([it.world_corners() for it in items])) if items else (0,) * 4
+        region = _items_region(camera, items)
         x0, y0, x1, y1 = region
         if x1 <= x0 or y1 <= y0:
             return mask
         fbo_geom = self._target(x1 - x0, y1 - y0)[2]
         self.ctx.enable(moderngl.DEPTH_TEST)
         gp = self.geom_prog
-        gp["u_viewproj"].write(view_projection(camera, region=region, size=fbo_geom.size).T.astype("f4").tobytes())
+        viewproj = view_projection(camera, region=region, size=fbo_geom.size)
+        gp["u_viewproj"].write(viewproj.T.astype("f4").tobytes())
         gp["u_cam"].value = tuple(float(c) for c in camera.C)
         gp["u_axis"].value = tuple(float(a) for a in camera.axis)
         models = [np.asarray(it.model, float).T.astype("f4").tobytes() for it in items]
@@ -397,6 +408,10 @@ class Renderer:
 
     def release(self) -> None:
         self.ctx.release()
+
+
+def _items_region(camera: Camera, items: Sequence[DrawItem]) -> tuple[int, int, int, int]:
+    return frame_region(camera, np.stack([it.world_corners() for it in items])) if items else (0, 0, 0, 0)
 
 
 def _unpremultiply(rgba: np.ndarray) -> np.ndarray:

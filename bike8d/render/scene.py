@@ -34,7 +34,7 @@ class Frame:
     bbox: np.ndarray  # (4,) tight [x, y, w, h] of alpha >= 0.5
     area: int  # foreground pixels (alpha >= 0.5)
     num_bicycle_items: int  # items 0..n-1 of image.index are bicycle pieces, the rest the rider
-    bbox_bicycle: np.ndarray  # (4,) tight box of the bicycle alone (hidden parts included); = bbox without rider
+    bbox_bicycle: np.ndarray  # (4,) tight box of the bicycle alone (hidden parts too); bbox without rider
 
 
 @dataclass

@@ -100,6 +100,19 @@ def test_bbox_bicycle_and_camera_rotation_are_read(tmp_path):
         parse_coco(doc, "x.json")
 
 
+def test_camera_focal_length_and_a_bicycle_behind_the_camera_refused():
+    doc = _doc()
+    doc["images"][0]["camera"] = {"K": [[0, 0, 128], [0, 500, 64], [0, 0, 1]], "C": [0, -1, -10]}
+    with pytest.raises(Bike8dError, match=r"images\[0\] \(id 7\)\.camera\.K: focal lengths must be positive"):
+        parse_coco(doc, "x.json")
+    doc["images"][0]["camera"] = {"K": [[500, 0, 128], [0, 500, 64], [0, 0, 1]], "C": [0, -1, 10]}
+    doc["annotations"][0]["keypoints_3d"] = [[0.1 * k, 0, 0] for k in range(11)]  # all at z = 0 < C_z
+    with pytest.raises(Bike8dError, match=r"annotations\[0\] \(id 1\)\.keypoints_3d: the bicycle is behind"):
+        parse_coco(doc, "x.json")
+    doc["images"][0]["camera"]["R"] = [[-1, 0, 0], [0, 1, 0], [0, 0, -1]]  # turned round: now in front
+    assert parse_coco(doc, "x.json").samples[0].keypoints_3d is not None
+
+
 @pytest.mark.parametrize("parse", [parse_coco, parse_ground_truth])
 def test_duplicate_image_id_refused(parse):
     doc = _doc()
@@ -141,7 +154,8 @@ def test_read_coco_boxes():
     doc["annotations"].append(dict(doc["annotations"][0], id=2, image_id=8, bbox=[0, 0, 5, 6],
                                    bbox_bicycle=None))
     images, boxes = read_coco_boxes(doc, "det.json")
-    assert images == {7: ("a.jpg", 256, 128), 8: ("sub/b.jpg", 64, 48)}
+    assert {k: v[:3] for k, v in images.items()} == {7: ("a.jpg", 256, 128), 8: ("sub/b.jpg", 64, 48)}
+    assert images[8][3] is None  # no camera in the file
     assert boxes == [(7, [1.0, 2.0, 30.0, 40.0], [3.0, 4.0, 20.0, 25.0]), (8, [0.0, 0.0, 5.0, 6.0], None)]
     doc["annotations"][1]["image_id"] = 9
     with pytest.raises(Bike8dError, match=r"det\.json: annotations\[1\] \(id 2\)\.image_id: no image"):

@@ -14,6 +14,7 @@ from bike8d.data.synth import SynthConfig, synthesize
 from bike8d.errors import Bike8dError
 from bike8d.geometry.camera import project
 from bike8d.kinematics.articulation import repose
+from bike8d.kinematics.keypoints import GROUND
 
 BIKES = ("road-1", "city-1")
 NUM = 6
@@ -157,3 +158,59 @@ def test_split_by_bike_holds_out_whole_bicycles():
         p = synth.plan_frame(content, i)
         splits.setdefault(p.bike, set()).add(p.split)
     assert all(len(s) == 1 for s in splits.values()) and {"train", "val"} == set().union(*splits.values())
+
+
+# --- random cameras (SPEC §1 "Any camera") -----------------------------------------------------------
+@pytest.fixture(scope="module")
+def random_cameras(tmp_path_factory):
+    out = tmp_path_factory.mktemp("random") / "ds"
+    synthesize(_cfg(out, num=8, camera="random", seed=5))
+    return str(out)
+
+
+def test_random_cameras_annotations_follow_each_camera(random_cameras):
+    ds = load_dataset(random_cameras, require_3d=True)
+    sizes, rotated = set(), 0
+    for s in ds.samples:
+        rgba = np.asarray(Image.open(s.file_name))
+        assert rgba.shape == (s.height, s.width, 4)
+        sizes.add((s.width, s.height))
+        rotated += not np.allclose(s.R, np.eye(3))
+        vis = s.keypoints[:, 2]
+        uv = project(s.keypoints_3d, s.K, s.C, s.R)
+        np.testing.assert_allclose(s.keypoints[vis > 0, :2], uv[vis > 0], atol=1e-3)
+        # every visible keypoint lies on the rendered foreground (the conformance kit's check); the ground
+        # point lies on no surface (SPEC §5)
+        on_parts = (vis == 2) & (np.arange(len(vis)) != GROUND)
+        for u, v in s.keypoints[on_parts, :2]:
+            assert rgba[int(v), int(u), 3] > 0, (s.image_id, u, v)
+        # the bicycle's own box lies inside the cyclist's box and is at least MIN_BOX_PX
+        x, y, w, h = s.bbox
+        bx, by, bw, bh = s.bbox_bicycle
+        assert bx >= x - 1 and by >= y - 1 and bx + bw <= x + w + 1 and by + bh <= y + h + 1
+        assert max(bw, bh) >= synth.MIN_BOX_PX
+        assert 480 <= s.width <= 1280 and min(abs(s.width / s.height - a) for a in (1, 4 / 3, 16 / 9)) < 0.01
+    assert len(sizes) > 1 and rotated == len(ds.samples)  # image sizes and orientations vary
+
+
+def test_random_cameras_same_frames_whatever_shards(random_cameras, tmp_path):
+    out = tmp_path / "sharded"
+    for i in (1, 0):
+        synthesize(_cfg(out, num=8, camera="random", seed=5, shard=(i, 2)))
+    assert _annotations(out)["images"] == _annotations(random_cameras)["images"]
+    assert _annotations(out)["annotations"] == _annotations(random_cameras)["annotations"]
+    assert all(np.array_equal(a, b) for a, b in zip(_pixels(out), _pixels(random_cameras)))
+
+
+def test_wild_preset_and_camera_options(tmp_path):
+    argv = ["synth", "--out", str(tmp_path / "w"), "--preset", "wild", "--num", "5"]
+    args = build_parser().parse_args(argv)
+    cfg = SynthConfig.from_cli(args)
+    assert (cfg.camera, cfg.random_camera_fraction, cfg.rider_fraction) == ("random", 0.8, 0.5)
+    args = build_parser().parse_args(["synth", "--out", str(tmp_path / "w"), "--preset", "wild", "--num", "5",
+                                      "--rider-fraction", "0"])
+    assert SynthConfig.from_cli(args).rider_fraction == 0.0  # a given option wins over the preset
+    with pytest.raises(Bike8dError, match="--random-camera-fraction"):
+        SynthConfig(out="x", num=1, camera="random", random_camera_fraction=1.5).validate()
+    with pytest.raises(Bike8dError, match="--preset paper"):
+        SynthConfig(out="x", preset="paper", camera="random").validate()

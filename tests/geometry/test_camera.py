@@ -42,3 +42,36 @@ def test_inside_image():
 def test_shape_error():
     with pytest.raises(ValueError, match="X: expected shape"):
         project(np.zeros((3, 2)), DEFAULT_K, DEFAULT_C)
+
+
+def test_projection_with_R_hand_computed():
+    # A camera 1.5 m up at the origin, pitched 90 deg down: its optical axis is world +Y (down), its x axis
+    # world +X and its y axis world -Z. R's rows are the camera axes in the world.
+    R = np.array([[1.0, 0, 0], [0, 0, -1.0], [0, 1.0, 0]])
+    C = np.array([0.0, -1.5, 0.0])
+    K = np.array([[100.0, 0, 50], [0, 100.0, 40], [0, 0, 1]])
+    # X = (0.3, 0, 0.6): X - C = (0.3, 1.5, 0.6) -> x_c = (0.3, -0.6, 1.5)
+    #   -> u = 100 * 0.2 + 50 = 70, v = 100 * -0.4 + 40 = 0
+    uv = project(np.array([[0.3, 0.0, 0.6]]), K, C, R)
+    np.testing.assert_allclose(uv, [[70.0, 0.0]])
+    from bike8d.geometry.camera import depth, rays
+
+    np.testing.assert_allclose(depth(np.array([[0.3, 0.0, 0.6]]), C, R), [1.5])
+    d = rays(uv, K, R)  # the pixel's ray in the world points at the point
+    np.testing.assert_allclose(d[0], np.array([0.3, 1.5, 0.6]) / np.linalg.norm([0.3, 1.5, 0.6]))
+    cam = Camera(K=K, C=C, R=R, width=100, height=80)
+    np.testing.assert_allclose(cam.axis, [0, 1, 0])
+    assert Camera.from_json(cam.to_json(), 100, 80).R.tolist() == R.tolist()
+    assert "R" not in Camera.default().to_json()  # the identity is left out (SPEC §5)
+
+
+def test_random_camera_rotation_conventions():
+    from bike8d.data.cameras import camera_rotation
+
+    np.testing.assert_allclose(camera_rotation(0, 0, 0), np.eye(3))
+    down = camera_rotation(0, 30, 0).T @ [0, 0, 1]  # optical axis in the world
+    np.testing.assert_allclose(down, [0, np.sin(np.radians(30)), np.cos(np.radians(30))], atol=1e-12)
+    left = camera_rotation(90, 0, 0).T @ [0, 0, 1]  # yaw 90: looking along +X
+    np.testing.assert_allclose(left, [1, 0, 0], atol=1e-12)
+    R = camera_rotation(12, -7, 4)
+    np.testing.assert_allclose(R @ R.T, np.eye(3), atol=1e-12)

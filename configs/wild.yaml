@@ -1,0 +1,58 @@
+# Any camera: configs/cpu.yaml's network made camera-aware (geometry.viewing), trained on random cameras
+# (docs/data.md, "Random cameras"; results in docs/results.md, "Any camera"):
+#   bike8d synth --out DATA --preset wild --num 10000 --seed 21
+#   OMP_NUM_THREADS=1 bike8d train --config configs/wild.yaml --data DATA --out runs/wild
+# (OMP_NUM_THREADS=2 only when nothing else runs: two threads on a busy core slow every step.)
+model:
+  encoder: conv
+  crop_size: 192             # I_b side, px (paper 512)
+  image_size: 128            # I side for the translation branch, px (paper 512)
+  conv_widths: [32, 64, 128]
+  conv_blocks: [1, 2, 2]
+  conv_stem: 24
+  adaptor_channels: 96
+  adaptor_k_size: 4          # A_K: 64 x 4 x 4 = 1024
+  adaptor_t_size: 2          # A_T: 256 x 2 x 2 = 1024 (paper)
+  latent_dim: 1024
+  mid_hidden: 512
+  feature_dim: 256
+  head_hidden: 256
+  dropout: 0.1
+  token_dim: 64
+  attn_heads: 4
+  # Past the paper (docs/training.md, "Small parts"): heatmap keypoints, axial pairs, test-time fit.
+  keypoint_head: heatmap     # soft-argmax heatmaps on a feature pyramid, 48 x 48 (paper: tokens)
+  heatmap_upsample: 2
+  heatmap_channels: 32
+  keypoint_pairs: axial      # one two-peaked heatmap a pair (handles, pedals) + which point is nearer
+  heads_see_keypoints: true  # Dec_R and Dec_ps also read the 22 keypoint numbers
+  fit_articulation: [theta_p]  # at inference: the crank angle that best explains the keypoints
+  fit_pose: true               # then all 8 parameters: MAP of keypoints and the network's pose
+  camera_aware: true         # any camera: view numbers, allocentric yaw, camera-relative translation
+loss:                        # the paper's weights
+  beta_R: 1.0
+  beta_T: 1.0
+  beta_ps: 2.0
+  beta_3D: 0.5
+  beta_2DK: 1.0
+  beta_2Dcon: 1.0
+  beta_aux: 0.2
+  beta_heat: 0.1             # heatmap peak at the part (not in the paper)
+  beta_near: 0.1             # which point of a pair is nearer the camera (not in the paper)
+  disabled: []
+train:
+  epochs: 16                 # 120k samples on a 7,500-frame training split
+  batch_size: 16
+  lr: 1.0e-3                 # Adam (paper 1e-3), cosine decay from here
+  lr_schedule: cosine
+  lr_min: 1.0e-5
+  warmup_steps: 300
+  real_every: 10
+  num_workers: 1
+  threads: 0                 # torch threads: OMP_NUM_THREADS
+  background_scale: 0.5      # speed: backgrounds at half size
+  background_bank: 256       # speed: 256 backgrounds drawn once, mirrored at random
+  cache: true                # speed: foreground crops in memory (~210 kB a frame)
+  checkpoint_every: 500
+  val_every: 5
+  log_every: 20
