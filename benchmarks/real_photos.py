@@ -25,7 +25,7 @@ from PIL import Image, ImageDraw
 
 from bike8d.atomic import write_json_atomic
 from bike8d.data.coco import ANNOTATIONS
-from bike8d.geometry.camera import DEFAULT_C, project
+from bike8d.geometry.camera import Camera, project
 from bike8d.kinematics.keypoints import NAMES
 from bike8d.kinematics.pose import wrap_deg
 from bike8d.photos.draw import MAX_SIDE, overlay
@@ -36,8 +36,8 @@ KINDS = {"cyclist": "bbox", "bicycle": "bbox_bicycle"}
 TILE = 240
 
 
-def score(preds: list[dict], anns: list[dict], Ks: list[np.ndarray]) -> dict:
-    """Metrics of one box kind: preds[i] for anns[i] (photo camera Ks[i])."""
+def score(preds: list[dict], anns: list[dict], cams: list[Camera]) -> dict:
+    """Metrics of one box kind: preds[i] for anns[i] (photo camera cams[i])."""
     err = np.array([abs(float(wrap_deg(p["heading_deg"] - a["heading_deg"]))) for p, a in zip(preds, anns)])
     views = np.array([a["view"] for a in anns])
     cos_ok = [
@@ -61,10 +61,10 @@ def score(preds: list[dict], anns: list[dict], Ks: list[np.ndarray]) -> dict:
     for src in ("pose", "net"):
         hits = {t: np.zeros(len(NAMES)) for t in (0.1, 0.2)}
         count = np.zeros(len(NAMES))
-        for p, a, K in zip(preds, anns, Ks):
+        for p, a, cam in zip(preds, anns, cams):
             kp = np.asarray(a["keypoints"], float).reshape(-1, 3)
             uv = (
-                project(np.asarray(p["keypoints_3d"]), K, DEFAULT_C)
+                project(np.asarray(p["keypoints_3d"]), cam.K, cam.C, cam.R)
                 if src == "pose"
                 else np.asarray(p["keypoints_2d"])
             )
@@ -82,10 +82,10 @@ def score(preds: list[dict], anns: list[dict], Ks: list[np.ndarray]) -> dict:
     return out
 
 
-def tile(rgb, pred, K, ann) -> Image.Image:
+def tile(rgb, pred, cam: Camera, ann) -> Image.Image:
     H, W = rgb.shape[:2]
     s = min(1.0, MAX_SIDE / max(H, W))
-    img = overlay(rgb, [pred], K, [np.asarray(pred["keypoints_3d_canonical"])])
+    img = overlay(rgb, [pred], cam, [np.asarray(pred["keypoints_3d_canonical"])])
     d = ImageDraw.Draw(img)
     kp = np.asarray(ann["keypoints"], float).reshape(-1, 3)
     for u, v, vis in kp:
@@ -111,12 +111,15 @@ def main() -> None:
     ap.add_argument("--data", required=True, help="the dev set folder (scripts/real_dev.py --out)")
     ap.add_argument("--model", default=None, help="checkpoint or run folder (default: the shipped model)")
     ap.add_argument("--out", required=True)
+    ap.add_argument("--fov", type=float, default=None,
+                    help="horizontal field of view (deg) of photos without EXIF (default: SPEC camera's)")
     args = ap.parse_args()
     doc = json.load(open(os.path.join(args.data, ANNOTATIONS)))
     images = {im["id"]: im for im in doc["images"]}
     pred = Predictor.from_checkpoint(args.model) if args.model else Predictor.from_pretrained()
     photos = {i: load_image(os.path.join(args.data, im["file_name"])) for i, im in images.items()}
-    Ks = {i: camera_for(p)[0] for i, p in photos.items()}
+    Ks = {i: Camera(K=camera_for(p, fov=None if p.focal_35mm else args.fov)[0], width=p.width,
+                    height=p.height) for i, p in photos.items()}
     anns = doc["annotations"]
     metrics, tiles = {"model": pred.meta.get("path"), "photos": len(images)}, []
     for kind, field in KINDS.items():

@@ -8,14 +8,16 @@ import logging
 import os
 from pathlib import Path
 
+import numpy as np
 import torch
 
 from bike8d.atomic import write_json_atomic
 from bike8d.data.loader import RealDataset, SyntheticDataset, load_split
 from bike8d.errors import Bike8dError
+from bike8d.geometry.camera import DEFAULT_C, Camera
 from bike8d.losses import LossConfig, compute_losses
 from bike8d.model.checkpoint import load_model
-from bike8d.predictor import to_predictions
+from bike8d.predictor import carry_to_camera, spec_cameras, to_predictions
 
 log = logging.getLogger(__name__)
 EVAL_SEED = 1_000_003  # validation backgrounds: seed = EVAL_SEED + sample index (same every time)
@@ -62,15 +64,23 @@ def predict(
     mf = torch.channels_last if channels_last else torch.contiguous_format
     for batch in loader:
         batch = {k: v.to(device) for k, v in batch.items()}
+        # a fixed-camera network works in the SPEC camera and its answer is carried into each image's
+        cams = batch if model.cfg.camera_aware else spec_cameras(batch)
         out = model(
             batch["crop"].to(memory_format=mf), batch["image"].to(memory_format=mf), batch["box_info"],
-            camera=batch,
+            camera=cams,
         )
         samples = [dataset.samples[int(i)] for i in batch["index"]]
-        fitted = model.fit(out, batch["K"], batch["C"], batch["box"], batch["R"])
-        preds += to_predictions(
-            fitted, [s.bbox for s in samples], [s.image_id for s in samples], model.cfg.crop_size
-        )
+        fitted = model.fit(out, cams["K"], cams["C"], batch["box"], cams["R"])
+        new = to_predictions(fitted, [s.bbox for s in samples], [s.image_id for s in samples],
+                             model.cfg.crop_size)
+        if not model.cfg.camera_aware:
+            kc = fitted["canonical"].double().cpu().numpy()
+            for p, k, s, Kn in zip(new, kc, samples, cams["K"].double().cpu().numpy()):
+                if not _is_spec(s, Kn):
+                    carry_to_camera(p, k, Camera(K=Kn, width=s.width, height=s.height),
+                                    Camera(K=s.K, C=s.C, R=s.R, width=s.width, height=s.height))
+        preds += new
         if loss_cfg is not None:
             terms = compute_losses(
                 out,
@@ -85,6 +95,12 @@ def predict(
                 sums[k] = sums.get(k, 0.0) + float(v) * len(samples)
         n += len(samples)
     return preds, {k: v / max(n, 1) for k, v in sums.items()}
+
+
+def _is_spec(sample, K_spec: np.ndarray) -> bool:
+    """Whether a sample's camera is the SPEC camera (scaled to its image): a fixed-camera network's own."""
+    return bool(np.allclose(sample.K, K_spec) and np.allclose(sample.C, DEFAULT_C)
+                and np.allclose(sample.R, np.eye(3)))
 
 
 def ground_truth(root: str) -> dict:

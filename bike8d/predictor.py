@@ -103,6 +103,33 @@ def camera_to_world(pose8d: dict, camera: Camera) -> dict:
     return pose_to_dict(pose)
 
 
+def carry_to_camera(pred: dict, canonical: np.ndarray, net: Camera, cam: Camera) -> None:
+    """A fixed-camera network's prediction, made as if through `net` (its training camera: the SPEC's,
+    R = I, scaled to the image), re-read for the photo's camera `cam`: the translation along the same
+    pixel ray for cam's K (`retarget_translation`), then the camera-frame pose carried into cam's world
+    (`camera_to_world`). Updates pose8d, keypoints_3d and heading in place."""
+    pose = pose_from_dict(pred["pose8d"])
+    T = retarget_translation(pose[None, list(TRANSLATION)], np.asarray(net.K), np.asarray(cam.K), net.C)[0]
+    pose[list(TRANSLATION)] = T - net.C  # camera coordinates (the training camera has R = I)
+    pred["pose8d"] = camera_to_world(pose_to_dict(pose), cam)
+    pose = pose_from_dict(pred["pose8d"])
+    pred["keypoints_3d"] = np.asarray(repose(canonical, pose)).tolist()
+    pred["heading"] = np.asarray(heading(canonical, pose)).tolist()
+
+
+def spec_cameras(camera: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+    """A batch's cameras (K, C, R, size) replaced by the SPEC camera scaled to each image's size: what a
+    fixed-camera network assumes."""
+    size = camera["size"].double()
+    K = torch.as_tensor(Camera.default().K, dtype=torch.float64).repeat(len(size), 1, 1)
+    K[:, 0] *= (size[:, 0] / 512)[:, None]
+    K[:, 1] *= (size[:, 1] / 512)[:, None]
+    dt, dev = camera["K"].dtype, camera["K"].device
+    return {**camera, "K": K.to(dt).to(dev),
+            "C": torch.as_tensor(DEFAULT_C, dtype=dt, device=dev).expand(len(size), 3),
+            "R": torch.eye(3, dtype=dt, device=dev).expand(len(size), 3, 3)}
+
+
 def as_camera(camera, width: int, height: int) -> Camera:
     """None (the SPEC default scaled to the image), a (3, 3) K (with the SPEC C and R) or a Camera."""
     if isinstance(camera, Camera):
@@ -211,14 +238,8 @@ class Predictor:
         preds = to_predictions(out, boxes, [r[3] for r in rows], self.model.cfg.crop_size)
         kc = out["canonical"].double().cpu().numpy()
         for p, k, cam, net in zip(preds, kc, cams, nets):
-            if not aware:  # re-read for the photo's K, then carry from camera axes into its world
-                pose = pose_from_dict(p["pose8d"])
-                pose[list(TRANSLATION)] = retarget_translation(pose[None, list(TRANSLATION)], net.K, cam.K)[0]
-                pose[list(TRANSLATION)] -= DEFAULT_C  # camera coordinates (the training camera has R = I)
-                p["pose8d"] = camera_to_world(pose_to_dict(pose), cam)
-                pose = pose_from_dict(p["pose8d"])
-                p["keypoints_3d"] = np.asarray(repose(k, pose)).tolist()
-                p["heading"] = np.asarray(heading(k, pose)).tolist()
+            if not aware:
+                carry_to_camera(p, k, net, cam)
             p["keypoints_3d_canonical"] = k.tolist()
             p["heading_deg"] = float(heading_deg(np.asarray(p["heading"])))
             p["pose_camera"] = pose_camera(p["pose8d"], cam.C, cam.R)

@@ -250,7 +250,7 @@ def test_evaluate_and_predictor(full_run, sets, tmp_path, caplog):
     boxes = [[30, 30, 30, 25], [10, 20, 40, 40]]
     with caplog.at_level("INFO", logger="bike8d.predictor"):
         out = p.predict(img, boxes)
-    assert "no intrinsics K given: using the SPEC default camera scaled to 96x96" in caplog.text
+    assert "no camera given: using the SPEC default camera scaled to 96x96" in caplog.text
     assert len(out) == 2 and set(out[0]["pose8d"]) == {
         "theta_p",
         "theta_s",
