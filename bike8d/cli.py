@@ -86,6 +86,13 @@ def _predict(args):
         print(f"wrote {path}")
 
 
+def _serve(args):
+    from bike8d.serve.server import serve
+
+    serve(args.host, args.port, model=args.model, data=args.data, detector=args.detector,
+          detector_layout=args.detector_layout, min_score=args.min_score)
+
+
 def _train(args):
     from bike8d.train import train_from_cli
 
@@ -200,6 +207,22 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--batch-size", type=int, default=16, help="boxes a forward pass")
     s.add_argument("--no-vis", action="store_true", help="no pictures, predictions only")
     s.set_defaults(fn=_predict)
+
+    s = sub.add_parser("serve", help="a local web app: try the model on a photo, label photos "
+                       "(docs/serve.md)")
+    s.add_argument("--host", default="127.0.0.1",
+                   help="address to listen on (default: this machine only; any other is warned about)")
+    s.add_argument("--port", type=int, default=8000)
+    s.add_argument("--model", default=None, metavar="CKPT_OR_RUN",
+                   help="checkpoint file or run folder (default: the model shipped with bike8d)")
+    s.add_argument("--data", default=None, metavar="DIR",
+                   help="a folder of photos to label: DIR/annotations.json (SPEC §5) is written after "
+                   "every change")
+    s.add_argument("--detector", default=None, metavar="MODEL.onnx",
+                   help="boxes from a COCO-class ONNX detector")
+    s.add_argument("--detector-layout", default="auto", choices=["auto", "yolov8", "yolox", "nms"])
+    s.add_argument("--min-score", type=float, default=0.3, help="detector score threshold")
+    s.set_defaults(fn=_serve)
 
     s = sub.add_parser("train", help="train the 8D network")
     s.add_argument("--config", required=True, help="YAML config (configs/cpu.yaml, configs/paper.yaml)")

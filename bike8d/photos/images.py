@@ -15,6 +15,7 @@ import os
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
+from typing import BinaryIO
 
 import numpy as np
 from PIL import Image, ImageOps, UnidentifiedImageError
@@ -76,14 +77,16 @@ def _to_rgb8(im: Image.Image) -> Image.Image:
     return im.convert("RGB")
 
 
-def load_image(path: str | os.PathLike) -> Photo:
-    """A photo file -> Photo (EXIF orientation applied, 8-bit RGB). Raises Bike8dError naming the file."""
+def load_image(path: str | os.PathLike, file: BinaryIO | None = None) -> Photo:
+    """A photo file -> Photo (EXIF orientation applied, 8-bit RGB). Raises Bike8dError naming the file.
+
+    `file`: an open binary file to read instead (an upload); `path` then only names it."""
     path = os.fspath(path)
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("error", Image.DecompressionBombWarning)
             Image.MAX_IMAGE_PIXELS = MAX_PIXELS
-            with Image.open(path) as im:
+            with Image.open(path if file is None else file) as im:
                 exif = im.getexif()
                 im = ImageOps.exif_transpose(im)
                 im.load()

@@ -1,0 +1,95 @@
+"""Running the app: `serve` for `bike8d serve` (uvicorn in the foreground) and `background` for tests
+and scripts (uvicorn in a thread on a free loopback port, stopped on exit)."""
+
+from __future__ import annotations
+
+import contextlib
+import ipaddress
+import logging
+import socket
+import sys
+import threading
+import time
+from collections.abc import Iterator
+
+from bike8d.errors import Bike8dError
+
+log = logging.getLogger(__name__)
+LOOPBACK_NAMES = ("localhost",)
+
+
+def is_loopback(host: str) -> bool:
+    if host in LOOPBACK_NAMES:
+        return True
+    try:
+        return ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        return False
+
+
+def _import_uvicorn():
+    try:
+        import fastapi  # noqa: F401
+        import python_multipart  # noqa: F401
+        import uvicorn
+    except ImportError as e:
+        raise Bike8dError(f"bike8d serve needs the 'serve' extra ({e.name} is missing): "
+                          "pip install 'bike8d[serve]' (scripts/setup.sh installs it)") from None
+    return uvicorn
+
+
+def build(model: str | None = None, data: str | None = None, detector: str | None = None,
+          detector_layout: str = "auto", min_score: float = 0.3):
+    """The app with the model loaded (once): a checkpoint or run folder, else the shipped model."""
+    _import_uvicorn()
+    from bike8d.predictor import Predictor
+    from bike8d.serve.app import create_app, default_examples
+
+    det = None
+    if detector is not None:
+        from bike8d.photos.detector import OnnxDetector
+
+        det = OnnxDetector(detector, detector_layout, score_threshold=min_score)
+    predictor = Predictor.from_checkpoint(model) if model else Predictor.from_pretrained()
+    return create_app(predictor, data=data, detector=det, examples=default_examples())
+
+
+def serve(host: str = "127.0.0.1", port: int = 8000, **build_kw) -> None:
+    """Serve until interrupted. A host other than loopback is said loudly: the app has no login."""
+    uvicorn = _import_uvicorn()
+    if not is_loopback(host):
+        msg = (f"bike8d serve: listening on {host}, NOT only on this machine: anyone who can reach "
+               f"{host}:{port} can upload photos and change the labels (there is no login). "
+               "Use --host 127.0.0.1 unless that is what you want.")
+        log.warning("%s", msg)
+        print("\n" + "!" * 100 + f"\n{msg}\n" + "!" * 100 + "\n", file=sys.stderr, flush=True)
+    app = build(**build_kw)
+    shown = f"[{host}]" if ":" in host else host
+    print(f"bike8d serve: http://{shown}:{port}/  (Try),  /label (Label),  /docs (the API)", flush=True)
+    uvicorn.run(app, host=host, port=port, log_level="info")
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@contextlib.contextmanager
+def background(app, timeout: float = 30.0) -> Iterator[str]:
+    """Serve `app` on 127.0.0.1 in a thread; yields its base URL, stops the server on exit."""
+    uvicorn = _import_uvicorn()
+    port = free_port()
+    server = uvicorn.Server(uvicorn.Config(app, host="127.0.0.1", port=port, log_level="warning"))
+    thread = threading.Thread(target=server.run, daemon=True)
+    thread.start()
+    t0 = time.monotonic()
+    while not server.started:
+        if not thread.is_alive() or time.monotonic() - t0 > timeout:
+            raise RuntimeError(f"the test server did not start on 127.0.0.1:{port}")
+        time.sleep(0.05)
+    try:
+        yield f"http://127.0.0.1:{port}"
+    finally:
+        server.should_exit = True
+        thread.join(timeout)
