@@ -78,18 +78,18 @@ class ImageView {
 function boxDragging(view, onBox, active = () => true) {
   let start = null;
   view.dragBox = null;
-  view.canvas.addEventListener("mousedown", ev => {
+  view.canvas.addEventListener("pointerdown", ev => {
     if (ev.button !== 0 || !active(ev)) return;
     start = view.toImage(ev);
     ev.preventDefault();
   });
-  window.addEventListener("mousemove", ev => {
+  window.addEventListener("pointermove", ev => {
     if (!start) return;
     const [u, v] = view.toImage(ev);
     view.dragBox = [Math.min(u, start[0]), Math.min(v, start[1]), Math.abs(u - start[0]), Math.abs(v - start[1])];
     view.draw();
   });
-  window.addEventListener("mouseup", () => {
+  window.addEventListener("pointerup", () => {
     if (!start) return;
     const box = view.dragBox;
     start = null;

@@ -155,6 +155,7 @@ async function openImage(i) {
     refresh();
     showError(null);
     $("status").textContent = "";
+    document.body.dataset.image = name;  // shown and ready for input
   } catch (e) { showError(e); }
 }
 
@@ -177,7 +178,7 @@ boxDragging(view, box => change(() => {
   if (state.mode === "bicycle") state.mode = "kp";
 }), () => state.mode !== "kp");
 
-view.canvas.addEventListener("mousedown", ev => {
+view.canvas.addEventListener("pointerdown", ev => {
   if (ev.button !== 0 || state.mode !== "kp") return;
   ev.preventDefault();
   const b = bike();
@@ -195,7 +196,7 @@ view.canvas.addEventListener("mousedown", ev => {
   state.drag = { k: state.kp, placed: near < 0, moved: near < 0 };
   refresh();
 });
-window.addEventListener("mousemove", ev => {
+window.addEventListener("pointermove", ev => {
   if (!state.drag) return;
   const [u, v] = view.toImage(ev);
   const kp = bike().keypoints[state.drag.k];
@@ -203,7 +204,7 @@ window.addEventListener("mousemove", ev => {
   state.drag.moved = true;
   view.draw();
 });
-window.addEventListener("mouseup", () => {
+window.addEventListener("pointerup", () => {
   if (!state.drag) return;
   const { placed, moved } = state.drag;
   state.drag = null;

@@ -9,6 +9,7 @@ const view = new ImageView($("stage"), (ctx, s) => {
   strokeBox(ctx, s, view.dragBox, "#ffd43b", true);
 });
 boxDragging(view, box => { state.box = box; predict(); });
+window.bike8d = { view, state };
 
 const PARAMS = [["theta_y", "body yaw θy", "°"], ["theta_s", "steering θs", "°"], ["theta_p", "pedal crank θp", "°"],
   ["theta_x", "θx", "°"], ["theta_z", "θz", "°"], ["t_x", "tx", " m"], ["t_y", "ty", " m"], ["t_z", "tz", " m"]];
