@@ -166,6 +166,10 @@ def create_app(predictor: Predictor, data: str | None = None, detector=None,
     def try_page():
         return FileResponse(STATIC / "index.html")
 
+    @app.get("/favicon.ico", include_in_schema=False)
+    def favicon():
+        return Response(status_code=204)
+
     @app.get("/label", include_in_schema=False)
     def label_page():
         return FileResponse(STATIC / "label.html")

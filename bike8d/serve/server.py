@@ -12,10 +12,13 @@ import threading
 import time
 from collections.abc import Iterator
 
+import numpy as np
+
 from bike8d.errors import Bike8dError
 
 log = logging.getLogger(__name__)
 LOOPBACK_NAMES = ("localhost",)
+WARM_UP = 64  # px: one prediction on a blank image at start-up, so that the first user waits no longer
 
 
 def is_loopback(host: str) -> bool:
@@ -42,7 +45,6 @@ def build(model: str | None = None, data: str | None = None, detector: str | Non
           detector_layout: str = "auto", min_score: float = 0.3):
     """The app with the model loaded (once): a checkpoint or run folder, else the shipped model."""
     _import_uvicorn()
-    from bike8d.predictor import Predictor
     from bike8d.serve.app import create_app, default_examples
 
     det = None
@@ -50,8 +52,17 @@ def build(model: str | None = None, data: str | None = None, detector: str | Non
         from bike8d.photos.detector import OnnxDetector
 
         det = OnnxDetector(detector, detector_layout, score_threshold=min_score)
+    return create_app(load_predictor(model), data=data, detector=det, examples=default_examples())
+
+
+def load_predictor(model: str | None = None):
+    """A checkpoint or run folder, else the shipped model; one prediction on a blank image pays the
+    first call's costs (allocations, lazy initialisation) before any user waits for it."""
+    from bike8d.predictor import Predictor
+
     predictor = Predictor.from_checkpoint(model) if model else Predictor.from_pretrained()
-    return create_app(predictor, data=data, detector=det, examples=default_examples())
+    predictor.predict(np.zeros((WARM_UP, WARM_UP, 3), np.uint8), [[0, 0, WARM_UP, WARM_UP]])
+    return predictor
 
 
 def serve(host: str = "127.0.0.1", port: int = 8000, **build_kw) -> None:

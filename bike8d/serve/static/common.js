@@ -17,7 +17,7 @@ async function api(url, options) {
 const KP_COLOURS = ["#e8590c", "#f59f00", "#2f9e44", "#1971c2", "#6741d9", "#c2255c",
                     "#0c8599", "#e03131", "#5c940d", "#862e9c", "#364fc7"];
 
-// An image drawn on a canvas at `zoom` (1 = fit the stage's width), overlays drawn by `paint(ctx, s)` with
+// An image drawn on a canvas at `zoom` (1 = the whole image fits the stage), overlays drawn by `paint(ctx, s)` with
 // s = canvas pixels per image pixel. Points are in image pixels, COCO continuous coordinates.
 class ImageView {
   constructor(stage, paint) {
@@ -36,12 +36,21 @@ class ImageView {
     await img.decode();
     this.image = img;
     this.zoom = 1;
+    this.fitStage();
+  }
+
+  // Zoom 1: the whole image fits the stage. Measured on load and resize only, so that scroll bars
+  // appearing at a higher zoom never change the scale under the cursor.
+  fitStage() {
+    if (!this.image) return;
+    this.canvas.width = this.canvas.height = 0;
+    this.fit = Math.min((this.stage.clientWidth - 4) / this.image.naturalWidth,
+                        (this.stage.clientHeight - 4) / this.image.naturalHeight);
     this.draw();
   }
 
   get scale() {
-    const fit = Math.min(1, (this.stage.clientWidth - 4) / this.image.naturalWidth);
-    return Math.min(fit * this.zoom, 8192 / Math.max(this.image.naturalWidth, this.image.naturalHeight));
+    return Math.min(this.fit * this.zoom, 8192 / Math.max(this.image.naturalWidth, this.image.naturalHeight));
   }
 
   setZoom(z) {

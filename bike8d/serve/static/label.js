@@ -260,7 +260,7 @@ window.addEventListener("keydown", ev => {
   const fn = ev.ctrlKey && ev.key === "z" ? undo : !ev.ctrlKey && !ev.metaKey && !ev.altKey ? keys[ev.key] : null;
   if (fn) { ev.preventDefault(); fn(); }
 });
-window.addEventListener("resize", () => view.draw());
+window.addEventListener("resize", () => view.fitStage());
 
 (async () => {
   try {

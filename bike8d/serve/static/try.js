@@ -118,7 +118,7 @@ drop.ondrop = ev => {
 };
 $("box-kind").onchange = predict;
 for (const el of document.querySelectorAll("input[name=camera], #fov, #intrinsics")) el.onchange = predict;
-window.addEventListener("resize", () => view.draw());
+window.addEventListener("resize", () => view.fitStage());
 
 (async () => {
   try {
