@@ -220,4 +220,4 @@ def test_shipped_model_on_an_example_photo():
     inside = (uv[:, 0] > x - w / 2) & (uv[:, 0] < x + 1.5 * w) & (uv[:, 1] > y - h / 2) \
         & (uv[:, 1] < y + 1.5 * h)
     assert inside.mean() > 0.8  # the keypoints are about the box
-    assert seconds < 2.0, f"{seconds:.2f} s for one prediction"
+    assert seconds < 5.0, f"{seconds:.2f} s for one prediction"  # ~0.15 s measured on 2 busy cores
