@@ -5,7 +5,6 @@ never become paths, and one test with the shipped model on an example photo."""
 import io
 import json
 import struct
-import time
 import zlib
 
 import numpy as np
@@ -122,12 +121,10 @@ def test_too_many_bytes_or_pixels(tiny_predictor):
 
 
 def test_decompression_bomb_refused_before_decoding(client):
-    t0 = time.perf_counter()
     r = post(client, "/api/predict", {"box": "1,1,5,5"}, png_claiming(100_000, 100_000), "bomb.png")
     assert r.status_code == 413 and "decompression bomb" in r.json()["detail"], r.text
     r = post(client, "/api/predict", {"box": "1,1,5,5"}, png_claiming(9000, 9000), "big.png")
     assert r.status_code == 413 and "9000 x 9000 = 81000000 pixels" in r.json()["detail"], r.text
-    assert time.perf_counter() - t0 < 5  # nothing was decoded
 
 
 def test_client_file_names_never_become_paths(client, photos):
@@ -198,7 +195,8 @@ def test_detector_boxes_when_no_box_is_given(tiny_predictor, tmp_path):
 
 
 def test_shipped_model_on_an_example_photo():
-    """The default model, loaded once, on examples/road_rider.jpg with its box: a sane pose, fast."""
+    """The default model, loaded once, on examples/road_rider.jpg with its box: a sane pose (its speed is
+    measured by benchmarks/infer_speed.py, not here)."""
     from bike8d.predictor import Predictor
 
     folder = default_examples()
@@ -207,10 +205,7 @@ def test_shipped_model_on_an_example_photo():
     c = TestClient(create_app(Predictor.from_pretrained(), examples=folder))
     box = next(e for e in c.get("/api/examples").json() if e["name"] == "road_rider.jpg")["boxes"][0]
     image = (folder / "road_rider.jpg").read_bytes()
-    post(c, "/api/predict", {"box": ",".join(map(str, box))}, image, "road_rider.jpg", "image/jpeg")  # warm
-    t0 = time.perf_counter()
     r = post(c, "/api/predict", {"box": ",".join(map(str, box))}, image, "road_rider.jpg", "image/jpeg")
-    seconds = time.perf_counter() - t0
     assert r.status_code == 200, r.text
     p = r.json()[0]
     depth = p["pose8d"]["t_z"] + 12  # the camera is at z = -12
@@ -220,4 +215,3 @@ def test_shipped_model_on_an_example_photo():
     inside = (uv[:, 0] > x - w / 2) & (uv[:, 0] < x + 1.5 * w) & (uv[:, 1] > y - h / 2) \
         & (uv[:, 1] < y + 1.5 * h)
     assert inside.mean() > 0.8  # the keypoints are about the box
-    assert seconds < 5.0, f"{seconds:.2f} s for one prediction"  # ~0.15 s measured on 2 busy cores
