@@ -62,6 +62,8 @@ class TrainConfig:
     )
     cache: bool = False  # keep the cropped/resized foregrounds in memory (speed; ~170 kB a sample at 160/128)
     flip_p: float = 0.5  # horizontal flip probability of real samples (paper 0.5)
+    box_kind: str = "cyclist"  # synthetic boxes: "cyclist" (bbox), "bicycle" (bbox_bicycle) or "either"
+    box_noise: float = 0.0  # detector-like box jitter (data.loader.jitter_box; 1 = its ranges, 0 = exact)
     checkpoint_every: int = 200  # steps between last.safetensors writes (also at every epoch end)
     val_every: int = 1  # epochs between validations (loss terms, SPEC §7 metrics)
     val_max: int = 0  # samples used by intermediate validations (0: all); the final one uses all
@@ -287,6 +289,8 @@ def train(cfg: Config, data: str, out: str, real: str | None = None, resume: boo
         cache=cfg.train.cache,
         background_bank=cfg.train.background_bank,
         bank_seed=cfg.train.seed,
+        box_kind=cfg.train.box_kind,
+        box_noise=cfg.train.box_noise,
     )
     val_ds = eval_dataset(val_samples, data, mc, cfg.train.backgrounds, True, cfg.train.background_scale)
     real_ds = None

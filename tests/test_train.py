@@ -376,3 +376,40 @@ def test_evaluate_overrides_only_fit_fields(full_run, sets, tmp_path):
     run, _, _ = full_run
     m = evaluate_checkpoint(run, synth, tmp_path / "ev", overrides=["model.fit_articulation=[theta_p]"])
     assert m["n"] == 6
+
+
+def test_detector_like_boxes(sets):
+    """box_kind / box_noise: jittered boxes within their ranges, clipped to the image, targets that follow
+    the box, and the crop cut from the cached context equal to the direct crop of that box."""
+    from bike8d.data.loader import BOX_SCALE, BOX_SHIFT, jitter_box
+    from bike8d.geometry.crop import crop_points, normalise_crop, warp_crop
+
+    rng = np.random.default_rng(0)
+    box = np.array([20.0, 30.0, 40.0, 20.0])
+    for _ in range(200):
+        x, y, w, h = jitter_box(rng, box, 96, 96, 1.0)
+        assert x >= 0 and y >= 0 and x + w <= 96 and y + h <= 96
+        assert abs(max(w, h) / 40 - 1) <= BOX_SCALE + 0.12  # scale and aspect together
+        assert abs(x + w / 2 - 40) <= BOX_SHIFT * 40 + 1e-9
+    edge = jitter_box(np.random.default_rng(1), np.array([80.0, 10.0, 16.0, 30.0]), 96, 96, 1.0)
+    assert edge[0] + edge[2] <= 96  # clipped at the border, as a detector's box
+    synth, _ = sets
+    _, s = load_split(synth, "train", synthetic=True)
+    with pytest.raises(Bike8dError, match="train.box_kind"):
+        SyntheticDataset(s, synth, 40, 24, box_kind="rider")
+    ds = SyntheticDataset(s, synth, 40, 24, box_noise=1.0, augment_p=0.0, cache=True)
+    item = ds[(0, 5)]
+    b = item["box"].double().numpy()
+    assert not np.allclose(b, s[0].bbox)  # jittered
+    kp = normalise_crop(crop_points(s[0].keypoints[:, :2], b, 40), 40)
+    vis = s[0].keypoints[:, 2] > 0
+    np.testing.assert_allclose(item["kp2d"].numpy()[vis], kp[vis], atol=1e-5)  # targets follow the box
+    rgba = np.asarray(Image.open(s[0].file_name).convert("RGBA"))
+    alpha_direct = warp_crop(rgba, b, 40)[..., 3].astype(float)
+    alpha_cached = ds._foreground(0)[0]
+    from bike8d.data.loader import context_box
+    from bike8d.geometry.crop import recrop
+
+    alpha_again = recrop(alpha_cached, context_box(s[0].bbox), b, 40)[..., 3].astype(float)
+    assert np.abs(alpha_direct - alpha_again).mean() < 12  # the same silhouette, resampled twice
+    assert torch.equal(ds[(0, 5)]["crop"], item["crop"])  # seeded

@@ -16,9 +16,9 @@ Per frame, after the bicycle's pose, a camera is drawn (uniform in each range un
                 outside the image are redrawn -- so bicycles appear anywhere in the frame, cut by its
                 edges too (the annotation records `truncated`).
 
-The camera's rotation is R = (Ry(yaw) Rx(-pitch) Rz(roll))^T (world -> camera, SPEC §1 conventions:
-Y down, so looking down turns the optical axis towards +Y). At yaw = pitch = roll = 0 it is the
-paper's orientation (R = I).
+The camera's rotation is geometry.camera.camera_rotation(yaw, pitch, roll) = (Ry(yaw) Rx(-pitch)
+Rz(roll))^T (world -> camera, SPEC §1 conventions: Y down, so looking down turns the optical axis
+towards +Y). At yaw = pitch = roll = 0 it is the paper's orientation (R = I).
 """
 
 from __future__ import annotations
@@ -26,10 +26,9 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from bike8d.errors import Bike8dError
-from bike8d.geometry.camera import Camera
+from bike8d.geometry.camera import Camera, camera_rotation, fov_intrinsics
 
 WIDTH_PX = (480, 1280)
 ASPECTS = (1.0, 4.0 / 3.0, 16.0 / 9.0)
@@ -43,21 +42,6 @@ EDGE_MARGIN = 0.05  # of the image side: how far outside the frame the bicycle's
 MAX_TRIES = 200
 
 
-def camera_rotation(yaw_deg: float, pitch_deg: float, roll_deg: float) -> np.ndarray:
-    """World -> camera rotation (3, 3) of a camera turned by yaw about the vertical, pitched down by
-    pitch (negative: up) and rolled about its optical axis (SPEC §1: x right, y down, z forward)."""
-    cam_to_world = Rotation.from_euler("YXZ", [yaw_deg, -pitch_deg, roll_deg], degrees=True).as_matrix()
-    return cam_to_world.T
-
-
-def intrinsics(width: int, height: int, hfov_deg: float) -> np.ndarray:
-    """K (3, 3) of square pixels, principal point at the image centre, the given horizontal field."""
-    if not 0.0 < hfov_deg < 180.0:
-        raise Bike8dError(f"field of view: must be in (0, 180) degrees, got {hfov_deg}")
-    f = (width / 2.0) / math.tan(math.radians(hfov_deg) / 2.0)
-    return np.array([[f, 0.0, width / 2.0], [0.0, f, height / 2.0], [0.0, 0.0, 1.0]])
-
-
 def sample_camera(rng: np.random.Generator, centre: np.ndarray, ground_y: float) -> Camera:
     """A random camera (module docstring) seeing the world point `centre` (3,) (the bicycle's posed box
     centre); the ground is the plane y = ground_y."""
@@ -66,7 +50,7 @@ def sample_camera(rng: np.random.Generator, centre: np.ndarray, ground_y: float)
         W = int(rng.integers(WIDTH_PX[0], WIDTH_PX[1] + 1))
         H = int(round(W / ASPECTS[int(rng.integers(len(ASPECTS)))]))
         hfov = rng.uniform(*HFOV_DEG)
-        K = intrinsics(W, H, hfov)
+        K = fov_intrinsics(hfov, W, H)
         height = rng.uniform(*HEIGHT_M)
         pitch, roll, yaw = rng.uniform(*PITCH_DEG), rng.uniform(*ROLL_DEG), rng.uniform(*YAW_DEG)
         dist = math.exp(rng.uniform(math.log(DISTANCE_M[0]), math.log(DISTANCE_M[1])))

@@ -26,13 +26,45 @@ from PIL import Image
 
 from bike8d.data import coco, composite
 from bike8d.errors import Bike8dError
-from bike8d.geometry.crop import box_info, crop_points, normalise_crop, warp_crop
+from bike8d.geometry.crop import box_info, crop_points, normalise_crop, recrop, warp_crop
 from bike8d.kinematics.keypoints import FLIP_PERMUTATION, NUM_KEYPOINTS
 
 # OpenCV's own pthreads pool, left at its default (all cores), keeps spinning between calls and slowed the
 # torch training step ~50x (45 ms -> 2-5 s) on this 2-core machine. Data parallelism comes from DataLoader
 # workers instead.
 cv2.setNumThreads(1)
+
+BOX_KINDS = ("cyclist", "bicycle", "either")  # train.box_kind: bbox, bbox_bicycle (SPEC §5), or either
+# train.box_noise = 1: the box a detector returns, drawn around the exact one (uniform, per item):
+BOX_SCALE = 0.15  # side x (1 +- this)
+BOX_SHIFT = 0.10  # centre moved by +- this of the side, in x and y
+BOX_ASPECT = 0.10  # w / h x exp(+- this)
+CONTEXT = 1.6  # a cached crop covers this many box sides, so jittered boxes can be cut from it
+
+
+def jitter_box(rng: np.random.Generator, box: np.ndarray, W: int, H: int, noise: float) -> np.ndarray:
+    """A detector-like box around `box` [x, y, w, h] (scale, shift, aspect at `noise` x the BOX_* ranges),
+    clipped to the W x H image as a detector's is; the bicycle may end up cut by the crop's edge."""
+    x, y, w, h = (float(v) for v in box)
+    scale = 1 + noise * rng.uniform(-BOX_SCALE, BOX_SCALE)
+    aspect = np.exp(noise * rng.uniform(-BOX_ASPECT, BOX_ASPECT))
+    side = max(w, h)
+    cx = x + w / 2 + noise * rng.uniform(-BOX_SHIFT, BOX_SHIFT) * side
+    cy = y + h / 2 + noise * rng.uniform(-BOX_SHIFT, BOX_SHIFT) * side
+    w2, h2 = w * scale * np.sqrt(aspect), h * scale / np.sqrt(aspect)
+    x0, y0 = max(0.0, cx - w2 / 2), max(0.0, cy - h2 / 2)
+    x1, y1 = min(float(W), cx + w2 / 2), min(float(H), cy + h2 / 2)
+    if x1 - x0 < 2 or y1 - y0 < 2:  # clipped to nothing (a box at the border): keep the exact one
+        return np.array([x, y, w, h])
+    return np.array([x0, y0, x1 - x0, y1 - y0])
+
+
+def context_box(box) -> np.ndarray:
+    """The square of CONTEXT box sides around a box's centre (what the crop cache keeps)."""
+    x, y, w, h = (float(v) for v in box)
+    s = CONTEXT * max(w, h)
+    return np.array([x + w / 2 - s / 2, y + h / 2 - s / 2, s, s])
+
 
 def check_samples(samples, root: str, *, synthetic: bool) -> None:
     """Bike8dError naming the dataset file and field for samples the loader cannot use."""
@@ -77,11 +109,12 @@ def _read(path: str, mode: str) -> np.ndarray:
 MIRROR = np.diag([-1.0, 1.0, 1.0])  # x -> -x: the camera of a horizontally flipped image
 
 
-def _targets(sample, W: int, H: int, crop_size: int, flip: bool) -> dict:
+def _targets(sample, W: int, H: int, crop_size: int, flip: bool, box: np.ndarray | None = None) -> dict:
     """Everything but the pixels: box numbers, crop keypoints, camera, 3D fields (zeros on real samples).
     A flipped sample's camera is mirrored too (principal point u -> W - u, R -> M R M with M = MIRROR):
-    the view numbers of a camera-aware network then describe the flipped image."""
-    box = np.asarray(sample.bbox, np.float64).copy()
+    the view numbers of a camera-aware network then describe the flipped image. box: the crop's box
+    (the sample's bbox when None)."""
+    box = np.asarray(sample.bbox if box is None else box, np.float64).copy()
     kp = np.asarray(sample.keypoints, np.float64).copy()  # (11, 3)
     K, R = np.asarray(sample.K, np.float64).copy(), np.asarray(sample.R, np.float64)
     if flip:
@@ -141,6 +174,10 @@ class SyntheticDataset(torch.utils.data.Dataset):
       a sample; shared with forked DataLoader workers), so no PNG is decoded after the first pass.
     - background_bank: draw this many backgrounds once (seeded) and pick one (randomly mirrored) per
       item, instead of a fresh one each time.
+    Boxes (augment=True only; the issue of detector boxes, docs/training.md): box_kind "cyclist" (bbox),
+    "bicycle" (bbox_bicycle, SPEC §5) or "either" (half and half), and box_noise > 0 jitters the box
+    as a detector would (jitter_box); then the cache keeps a CONTEXT-times larger crop and each item's
+    crop is cut from it (geometry.crop.recrop).
     """
 
     def __init__(
@@ -157,8 +194,16 @@ class SyntheticDataset(torch.utils.data.Dataset):
         cache: bool = False,
         background_bank: int = 0,
         bank_seed: int = 0,
+        box_kind: str = "cyclist",
+        box_noise: float = 0.0,
     ):
         check_samples(samples, root, synthetic=True)
+        if box_kind not in BOX_KINDS:
+            raise Bike8dError(f"train.box_kind: one of {list(BOX_KINDS)}, got {box_kind!r}")
+        if not 0.0 <= box_noise <= 2.0:
+            raise Bike8dError(f"train.box_noise: must be in [0, 2] (1 = detector-like), got {box_noise}")
+        self.box_kind, self.box_noise = box_kind, box_noise
+        self._context = augment and (box_noise > 0 or box_kind != "cyclist")
         self.samples, self.crop_size, self.image_size = list(samples), crop_size, image_size
         self.backgrounds = composite.Backgrounds(backgrounds)
         self.augment, self.augment_p, self.augment_degrees = augment, augment_p, augment_degrees
@@ -182,7 +227,11 @@ class SyntheticDataset(torch.utils.data.Dataset):
         s = self.samples[index]
         rgba = _read(s.file_name, "RGBA")  # (H, W, 4)
         H, W = rgba.shape[:2]
-        fg_crop = warp_crop(rgba, np.asarray(s.bbox, np.float64), self.crop_size)
+        if self._context:  # a larger crop around the box, at the same pixels per box side
+            side = round(CONTEXT * self.crop_size)
+            fg_crop = warp_crop(rgba, context_box(s.bbox), side)
+        else:
+            fg_crop = warp_crop(rgba, np.asarray(s.bbox, np.float64), self.crop_size)
         fg_full = cv2.resize(rgba, (self.image_size, self.image_size), interpolation=cv2.INTER_AREA)
         return fg_crop, fg_full, W, H
 
@@ -195,12 +244,24 @@ class SyntheticDataset(torch.utils.data.Dataset):
             return bg[:, ::-1] if rng.random() < 0.5 else bg
         return self.backgrounds.sample(rng, bw, bh)
 
+    def _box(self, s, rng: np.random.Generator, W: int, H: int) -> np.ndarray:
+        """The item's box: the kind asked for, jittered (draws from rng only when asked to)."""
+        box = np.asarray(s.bbox, np.float64)
+        if s.bbox_bicycle is not None and (self.box_kind == "bicycle" or
+                                           (self.box_kind == "either" and rng.random() < 0.5)):
+            box = np.asarray(s.bbox_bicycle, np.float64)
+        return jitter_box(rng, box, W, H, self.box_noise) if self.box_noise > 0 else box
+
     def __getitem__(self, key) -> dict:
         index, seed = key if isinstance(key, tuple) else (key, key)
         s = self.samples[index]
         rng = np.random.default_rng(seed)
         fg_crop, fg_full, W, H = self._cache[index] if self._cache is not None else self._foreground(index)
-        item = _targets(s, W, H, self.crop_size, flip=False)
+        box = None
+        if self._context:
+            box = self._box(s, rng, W, H)
+            fg_crop = recrop(fg_crop, context_box(s.bbox), box, self.crop_size)
+        item = _targets(s, W, H, self.crop_size, flip=False, box=box)
         box = item["box"].double().numpy()
         if self.augment and self.augment_p > 0:  # the same draw for both views
             aug_seed = int(rng.integers(2**63))

@@ -173,7 +173,7 @@ class SynthConfig:
 
 
 def code_digest() -> str:
-    """A short hash of the code that shapes the frames (assets, renderer, this module).
+    """A short hash of the code that shapes the frames (assets, renderer, this module, the cameras).
 
     Stored with the settings, so resuming after that code changed is refused instead of mixing frames.
     """
@@ -189,8 +189,9 @@ def code_digest() -> str:
             if name.endswith(".py"):
                 with open(os.path.join(folder, name), "rb") as f:
                     h.update(name.encode() + f.read())
-    with open(__file__, "rb") as f:
-        h.update(f.read())
+    for path in (__file__, os.path.join(root, "data", "cameras.py")):
+        with open(path, "rb") as f:
+            h.update(f.read())
     return h.hexdigest()[:16]
 
 

@@ -8,10 +8,12 @@ whose axes are the world's. Pixel coordinates are COCO's: pixel (i, j) covers [i
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
 import torch
+from scipy.spatial.transform import Rotation
 
 from bike8d.geometry._backend import check_shape, numpy_compatible
 
@@ -60,6 +62,20 @@ class Camera:
     def to_camera(self, X: np.ndarray) -> np.ndarray:
         """World points (..., 3) -> camera coordinates R (X - C)."""
         return (np.asarray(X, float) - np.asarray(self.C, float)) @ np.asarray(self.R, float).T
+
+
+def camera_rotation(yaw_deg: float, pitch_deg: float, roll_deg: float) -> np.ndarray:
+    """World -> camera rotation (3, 3) of a camera turned by yaw about the vertical, pitched down by
+    pitch (negative: up) and rolled about its optical axis (SPEC §1: x right, y down, z forward)."""
+    cam_to_world = Rotation.from_euler("YXZ", [yaw_deg, -pitch_deg, roll_deg], degrees=True).as_matrix()
+    return cam_to_world.T
+
+
+def fov_intrinsics(hfov_deg: float, width: int, height: int) -> np.ndarray:
+    """K (3, 3) of square pixels, principal point at the image centre, horizontal field of view hfov_deg
+    (in (0, 180); callers check user input)."""
+    f = (width / 2.0) / math.tan(math.radians(hfov_deg) / 2.0)
+    return np.array([[f, 0.0, width / 2.0], [0.0, f, height / 2.0], [0.0, 0.0, 1.0]])
 
 
 @numpy_compatible

@@ -55,18 +55,29 @@ def crop_matrix(box, size: int = 512) -> np.ndarray:
     return np.array([[k, 0.0, -(x + w / 2 - s / 2) * k], [0.0, k, -(y + h / 2 - s / 2) * k]])
 
 
-def warp_crop(image: np.ndarray, box, size: int = 512, interpolation: int = cv2.INTER_LINEAR) -> np.ndarray:
-    """The crop image I_b: (H, W, C) or (H, W) -> (size, size, ...), zeros outside the image.
-
-    OpenCV maps pixel centres (integer indices); our coordinates put pixel i's centre at i + 0.5,
-    so the matrix is conjugated by that half-pixel shift and the warp is exactly H_b.
-    """
-    A = crop_matrix(box, size)
+def warp_affine(image: np.ndarray, A: np.ndarray, size: int,
+                interpolation: int = cv2.INTER_LINEAR) -> np.ndarray:
+    """image warped by the 2 x 3 affine A of continuous pixel coordinates into (size, size, ...), zeros
+    outside. OpenCV maps pixel centres (integer indices); our coordinates put pixel i's centre at i + 0.5,
+    so the matrix is conjugated by that half-pixel shift."""
+    A_idx = np.asarray(A, np.float64).copy()
     # continuous -> index: subtract 0.5; index -> continuous: add 0.5.
-    A_idx = A.copy()
-    A_idx[:, 2] = A[:, 2] + 0.5 * A[:, :2].sum(1) - 0.5
+    A_idx[:, 2] = A_idx[:, 2] + 0.5 * A_idx[:, :2].sum(1) - 0.5
     return cv2.warpAffine(image, A_idx, (size, size), flags=interpolation,
                           borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+
+
+def warp_crop(image: np.ndarray, box, size: int = 512, interpolation: int = cv2.INTER_LINEAR) -> np.ndarray:
+    """The crop image I_b: (H, W, C) or (H, W) -> (size, size, ...), zeros outside the image (exactly H_b)."""
+    return warp_affine(image, crop_matrix(box, size), size, interpolation)
+
+
+def recrop(crop: np.ndarray, crop_box, box, size: int) -> np.ndarray:
+    """The crop of `box` (size x size) cut from an existing crop of the larger `crop_box` (of any side):
+    the affine H_box o H_crop_box^-1, so a cached context crop serves boxes that move about in it."""
+    src = np.vstack([crop_matrix(crop_box, crop.shape[0]), [0.0, 0.0, 1.0]])
+    dst = np.vstack([crop_matrix(box, size), [0.0, 0.0, 1.0]])
+    return warp_affine(crop, (dst @ np.linalg.inv(src))[:2], size)
 
 
 @numpy_compatible

@@ -22,6 +22,7 @@ from PIL import Image, ImageOps, UnidentifiedImageError
 
 from bike8d.errors import Bike8dError
 from bike8d.geometry.camera import Camera
+from bike8d.geometry.camera import fov_intrinsics as geometry_fov_intrinsics
 
 IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png", ".webp", ".bmp", ".tif", ".tiff")
 MAX_PIXELS = 400_000_000  # refuse beyond this (PIL's decompression-bomb guard at 2x its 89 MP default)
@@ -132,8 +133,7 @@ def fov_intrinsics(fov_deg: float, width: int, height: int) -> np.ndarray:
     """Square pixels, principal point at the image centre, horizontal field of view `fov_deg`."""
     if not (math.isfinite(fov_deg) and 1.0 <= fov_deg <= 179.0):
         raise Bike8dError(f"--fov: expected a horizontal field of view in (1, 179) degrees, got {fov_deg}")
-    f = width / 2 / math.tan(math.radians(fov_deg) / 2)
-    return intrinsics(f, f, width / 2, height / 2)
+    return geometry_fov_intrinsics(fov_deg, width, height)
 
 
 def exif_intrinsics(focal_35mm: float, width: int, height: int) -> np.ndarray:
@@ -166,8 +166,7 @@ def read_camera_file(path: str | os.PathLike) -> dict:
     --intrinsics, --fov, EXIF or the default, as without a file. Unknown keys are an error."""
     import json
 
-    from bike8d.data.cameras import camera_rotation
-    from bike8d.geometry.camera import DEFAULT_C
+    from bike8d.geometry.camera import DEFAULT_C, camera_rotation
 
     try:
         with open(path) as f:

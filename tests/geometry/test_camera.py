@@ -66,7 +66,7 @@ def test_projection_with_R_hand_computed():
 
 
 def test_random_camera_rotation_conventions():
-    from bike8d.data.cameras import camera_rotation
+    from bike8d.geometry.camera import camera_rotation
 
     np.testing.assert_allclose(camera_rotation(0, 0, 0), np.eye(3))
     down = camera_rotation(0, 30, 0).T @ [0, 0, 1]  # optical axis in the world

@@ -1,3 +1,4 @@
+import cv2
 import numpy as np
 import torch
 
@@ -60,3 +61,18 @@ def test_warp_pads_with_zeros_outside():
 def test_box_info():
     info = box_info(torch.tensor([[192.0, 256.0, 128.0, 64.0]]), 512, 512)
     torch.testing.assert_close(info, torch.tensor([[0.0, 0.125, 0.25, 2.0]]))
+
+
+def test_recrop_from_a_context_crop_is_the_direct_crop():
+    from bike8d.geometry.crop import recrop, warp_crop
+
+    rng = np.random.default_rng(0)
+    small = rng.integers(0, 255, (12, 16, 3), dtype=np.uint8)
+    image = cv2.resize(small, (160, 120), interpolation=cv2.INTER_LINEAR)  # smooth: resampling is gentle
+    box, ctx = np.array([50.0, 30.0, 40.0, 50.0]), np.array([35.0, 15.0, 80.0, 80.0])
+    moved = np.array([48.0, 35.0, 44.0, 41.0])
+    context = warp_crop(image, ctx, 128)  # 1.6 px of context per crop px, as the loader keeps it
+    for b in (box, moved):
+        direct = warp_crop(image, b, 64).astype(float)
+        again = recrop(context, ctx, b, 64).astype(float)
+        assert np.abs(direct - again)[4:-4, 4:-4].mean() < 2.0  # up to the second resampling

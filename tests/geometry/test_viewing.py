@@ -4,13 +4,12 @@ import numpy as np
 import pytest
 import torch
 
-from bike8d.data.cameras import camera_rotation, intrinsics
-from bike8d.geometry.camera import project
+from bike8d.geometry.camera import camera_rotation, fov_intrinsics, project
 from bike8d.geometry.viewing import decode_translation, encode_translation, ray_yaw, view_info
 
 
 def _camera():
-    return intrinsics(960, 540, 70.0), np.array([0.4, -1.6, -9.0]), camera_rotation(8.0, 12.0, -3.0)
+    return fov_intrinsics(70.0, 960, 540), np.array([0.4, -1.6, -9.0]), camera_rotation(8.0, 12.0, -3.0)
 
 
 def test_translation_code_round_trip():
@@ -39,7 +38,7 @@ def test_same_view_through_another_focal_length_same_numbers():
 
 
 def test_ray_yaw_is_the_bearing_of_the_box():
-    K = intrinsics(512, 512, 60.0)
+    K = fov_intrinsics(60.0, 512, 512)
     centred = np.array([[236.0, 236.0, 40.0, 40.0]])
     assert ray_yaw(centred, K, np.eye(3))[0] == pytest.approx(0.0, abs=1e-9)
     right = np.array([[492.0, 236.0, 40.0, 40.0]])  # centre on the right edge: half the field of view
@@ -62,7 +61,7 @@ def test_allocentric_egocentric_round_trip():
 
 
 def test_view_info_reads_roll_and_elevation():
-    K = intrinsics(512, 512, 60.0)
+    K = fov_intrinsics(60.0, 512, 512)
     box = np.array([236.0, 236.0, 40.0, 40.0])
     v = view_info(box, K, camera_rotation(0.0, 20.0, 0.0), np.array([512.0, 512.0]))
     assert v[4] == pytest.approx(np.radians(-20.0), abs=1e-6)  # the ray through the centre: 20 deg down

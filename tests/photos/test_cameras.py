@@ -9,9 +9,8 @@ import pytest
 import torch
 
 from bike8d.cli import main
-from bike8d.data.cameras import camera_rotation
 from bike8d.errors import Bike8dError
-from bike8d.geometry.camera import Camera
+from bike8d.geometry.camera import Camera, camera_rotation
 from bike8d.model.checkpoint import save_checkpoint
 from bike8d.model.config import NetworkConfig, update
 from bike8d.model.network import build_network
