@@ -20,11 +20,11 @@ import os
 
 import cv2
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from bike8d.errors import Bike8dError
+from bike8d.geometry.rotation import euler_xyz_from_matrix
 from bike8d.kinematics import heading, repose
-from bike8d.kinematics.pose import NUM_PARAMS, ROTATION, TRANSLATION, pose_to_dict, wrap_deg
+from bike8d.kinematics.pose import NUM_PARAMS, ROTATION, TRANSLATION, pose_to_dict
 from bike8d.metrics.evaluate_files import read_json, summary_line, write_json, write_per_sample
 from bike8d.metrics.inputs import GtSample, parse_ground_truth, parse_predictions
 from bike8d.metrics.matching import match
@@ -48,19 +48,6 @@ def mean_template(samples: list[GtSample], notes: list[str]) -> np.ndarray:
     else:
         notes.append(f"template = mean canonical keypoints of {len(train)} train annotations")
     return np.mean([s.keypoints_3d_canonical for s in train], axis=0)
-
-
-def euler_xyz_from_matrix(R) -> np.ndarray:
-    """R (3, 3) -> (theta_x, theta_y, theta_z) degrees with R = Rz Ry Rx (SPEC §2).
-
-    scipy returns theta_y in [-90, 90]; the equivalent (theta_x + 180, 180 - theta_y, theta_z + 180) is
-    taken when it has the smaller |theta_x|, |theta_z| — the SPEC domains keep those within 5 degrees
-    while theta_y covers the full turn.
-    """
-    a = Rotation.from_matrix(np.asarray(R, float)).as_euler("xyz", degrees=True)  # (3,)
-    b = wrap_deg(np.array([a[0] + 180.0, 180.0 - a[1], a[2] + 180.0]))
-    a = wrap_deg(a)
-    return b if b[0] ** 2 + b[2] ** 2 < a[0] ** 2 + a[2] ** 2 else a
 
 
 def fit_rigid_pnp(template, uv, vis, K, C, R_c=None) -> np.ndarray | None:

@@ -17,12 +17,11 @@ import logging
 import cv2
 import numpy as np
 import torch
-from scipy.spatial.transform import Rotation
 
 from bike8d.errors import Bike8dError
 from bike8d.geometry.camera import DEFAULT_C, Camera
 from bike8d.geometry.crop import box_info, denormalise_crop, uncrop_points, warp_crop
-from bike8d.geometry.rotation import euler_xyz_to_matrix
+from bike8d.geometry.rotation import euler_xyz_from_matrix, euler_xyz_to_matrix
 from bike8d.kinematics.articulation import heading, heading_deg, repose
 from bike8d.kinematics.pose import ROTATION, TRANSLATION, pose_from_dict, pose_to_dict
 from bike8d.model.checkpoint import default_weights, load_model
@@ -98,7 +97,7 @@ def camera_to_world(pose8d: dict, camera: Camera) -> dict:
     pose = pose_from_dict(pose8d)
     R_c = np.asarray(camera.R, float)
     R = R_c.T @ euler_xyz_to_matrix(pose[list(ROTATION)])
-    pose[list(ROTATION)] = Rotation.from_matrix(R).as_euler("xyz", degrees=True)
+    pose[list(ROTATION)] = euler_xyz_from_matrix(R)
     pose[list(TRANSLATION)] = np.asarray(camera.C, float) + R_c.T @ pose[list(TRANSLATION)]
     return pose_to_dict(pose)
 

@@ -4,8 +4,9 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from bike8d.baseline import euler_xyz_from_matrix, fit_rigid_pnp, run_baseline
+from bike8d.baseline import fit_rigid_pnp, run_baseline
 from bike8d.geometry import DEFAULT_C, DEFAULT_K, euler_xyz_to_matrix, project
+from bike8d.geometry.rotation import euler_xyz_from_matrix
 from bike8d.kinematics import repose
 from tests.metrics.synthetic_gt import BASE_KEYPOINTS, make_gt
 

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import numpy as np
 import torch
+from scipy.spatial.transform import Rotation
 
 from bike8d.geometry._backend import check_shape, numpy_compatible
 
@@ -65,3 +67,17 @@ def rotation_angle_deg(Ra: torch.Tensor, Rb: torch.Tensor) -> torch.Tensor:
     """Geodesic angle between rotations, arccos((trace(Ra^T Rb) - 1) / 2), degrees. (..., 3, 3) -> (...)."""
     c = ((Ra.transpose(-1, -2) @ Rb).diagonal(dim1=-2, dim2=-1).sum(-1) - 1) / 2
     return torch.rad2deg(torch.arccos(c.clamp(-1.0, 1.0)))
+
+
+def euler_xyz_from_matrix(R) -> np.ndarray:
+    """R (3, 3) -> (theta_x, theta_y, theta_z) degrees with R = Rz Ry Rx (SPEC §2).
+
+    scipy returns theta_y in [-90, 90]; the equivalent (theta_x + 180, 180 - theta_y, theta_z + 180) is
+    taken when it has the smaller |theta_x|, |theta_z| — the SPEC domains keep those within 5 degrees
+    while theta_y covers the full turn.
+    """
+    a = Rotation.from_matrix(np.asarray(R, float)).as_euler("xyz", degrees=True)  # (3,)
+    wrap = lambda d: (d + 180.0) % 360.0 - 180.0
+    b = wrap(np.array([a[0] + 180.0, 180.0 - a[1], a[2] + 180.0]))
+    a = wrap(a)
+    return b if b[0] ** 2 + b[2] ** 2 < a[0] ** 2 + a[2] ** 2 else a

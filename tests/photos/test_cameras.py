@@ -69,6 +69,11 @@ def test_the_answer_is_in_the_given_cameras_world(fixed_model):
     np.testing.assert_allclose(kp_cam, kp_default, atol=1e-6)
     T = np.array([b["pose8d"][k] for k in ("t_x", "t_y", "t_z")])
     np.testing.assert_allclose(T, cam.C + R.T @ tb, atol=1e-6)
+    # the world rotation's Euler angles (SPEC §2) give back R_c^T R_cam
+    from bike8d.geometry.rotation import euler_xyz_to_matrix
+
+    angles = [b["pose8d"][k] for k in ("theta_x", "theta_y", "theta_z")]
+    np.testing.assert_allclose(euler_xyz_to_matrix(np.array(angles)), R.T @ Rb, atol=1e-9)
 
 
 def test_camera_aware_same_view_through_another_focal_length(aware_model):
