@@ -78,6 +78,7 @@ def _predict(args):
         K=parse_intrinsics(args.intrinsics) if args.intrinsics else None,
         fov=args.fov,
         camera=camera,
+        segmenter=args.segmenter,
         box_kind=args.box_kind,
         vis=not args.no_vis,
         batch_size=args.batch_size,
@@ -213,6 +214,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--fov", type=float, default=None, metavar="DEG", help="horizontal field of view")
     s.add_argument("--camera", default=None, metavar="FILE",
                    help="camera JSON: {K, C, R} or {K, height, pitch, roll} (K optional; docs/predict.md)")
+    s.add_argument("--segmenter", default=None, metavar="MODEL.onnx",
+                   help="grey the background first with this IS-Net ONNX (scripts/get_segmenter.py; AGPL)")
     s.add_argument("--box-kind", choices=["bicycle", "cyclist"], default="cyclist",
                    help="what the boxes cover: the bicycle alone, or bicycle and rider (the default model's "
                    "training boxes; a detector's bicycles are merged with the person riding them)")

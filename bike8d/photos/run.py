@@ -50,6 +50,7 @@ class PredictOptions:
     K: np.ndarray | None = None
     fov: float | None = None
     camera: dict | None = None  # --camera FILE: {"K": (3, 3) or None, "C": (3,), "R": (3, 3)}
+    segmenter: str | None = None  # --segmenter MODEL.onnx: grey the background first (photos.segmenter)
     box_kind: str = "cyclist"
     vis: bool = True
     batch_size: int = 16
@@ -77,15 +78,16 @@ def _picture_name(name: str) -> str:
 class _Run:
     def __init__(self, predictor: Predictor, out: Path, opts: PredictOptions):
         self.predictor, self.out, self.opts = predictor, out, opts
-        self.pending: list[tuple] = []  # (image id, name, photo, K, camera source, boxes)
+        self.pending: list[tuple] = []  # (image id, name, photo, camera, camera source, boxes, network's rgb)
         self.n_boxes = 0
         self.predictions: list[dict] = []
         self.images: list[dict] = []
         self.errors: list[str] = []
         self.pictures: list[str] = []
 
-    def add(self, image_id: int, name, photo, K, source: str, boxes: list[Box]) -> None:
-        self.pending.append((image_id, name, photo, K, source, boxes))
+    def add(self, image_id: int, name, photo, K, source: str, boxes: list[Box], rgb=None) -> None:
+        """rgb: what the network sees, when not the photo itself (the segmenter's greyed photo)."""
+        self.pending.append((image_id, name, photo, K, source, boxes, photo.rgb if rgb is None else rgb))
         self.n_boxes += len(boxes)
         if self.n_boxes >= self.opts.batch_size:
             self.flush()
@@ -93,9 +95,9 @@ class _Run:
     def flush(self) -> None:
         if not self.pending:
             return
-        items = [(ph.rgb, [b.xywh for b in bx], K, iid) for iid, _, ph, K, _, bx in self.pending]
+        items = [(rgb, [b.xywh for b in bx], K, iid) for iid, _, _, K, _, bx, rgb in self.pending]
         results = self.predictor.predict_many(items)
-        for (iid, name, photo, K, source, boxes), preds in zip(self.pending, results):
+        for (iid, name, photo, K, source, boxes, _), preds in zip(self.pending, results):
             for p, b in zip(preds, boxes):
                 p["file_name"] = name
                 p["score"] = b.score
@@ -165,6 +167,11 @@ def predict_photos(paths: list[str], out: str | os.PathLike, opts: PredictOption
         detector = OnnxDetector(opts.detector, opts.detector_layout, score_threshold=opts.min_score)
     predictor = (Predictor.from_checkpoint(opts.model, batch_size=opts.batch_size) if opts.model
                  else Predictor.from_pretrained(batch_size=opts.batch_size))
+    segmenter = None
+    if opts.segmenter is not None:
+        from bike8d.photos.segmenter import Segmenter
+
+        segmenter = Segmenter(opts.segmenter)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     run = _Run(predictor, out, opts)
@@ -195,11 +202,13 @@ def predict_photos(paths: list[str], out: str | os.PathLike, opts: PredictOption
             run.errors.append(str(e))
             continue
         log.info("%s: %d box(es), camera K from %s (fx %.0f px)", name, len(boxes), source, camera.K[0, 0])
-        run.add(image_id, name, photo, camera, source, boxes)
+        run.add(image_id, name, photo, camera, source, boxes,
+                segmenter.suppress(photo.rgb) if segmenter is not None and boxes else None)
     run.flush()
     write_json_atomic(out / "predictions.json", run.predictions)
-    summary = {"model": predictor.meta.get("path"), "box_source": ["--box", "--detections", "--detector"][
-        sources.index(True)], "box_kind": opts.box_kind, "images": run.images, "errors": run.errors}
+    box_source = ["--box", "--detections", "--detector"][sources.index(True)]
+    summary = {"model": predictor.meta.get("path"), "segmenter": opts.segmenter, "box_source": box_source,
+               "box_kind": opts.box_kind, "images": run.images, "errors": run.errors}
     write_json_atomic(out / "run.json", summary, indent=1)
     summary["pictures"] = run.pictures
     if run.errors:

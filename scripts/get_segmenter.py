@@ -1,0 +1,74 @@
+"""Assemble the IS-Net segmenter (ONNX) from the npm package @imgly/background-removal-data.
+
+    python scripts/get_segmenter.py [--variant small|medium] [--out ~/.cache/bike8d/segmenter]
+
+Runs `npm pack` (npm reaches its registry where pip reaches PyPI), reads `dist/resources.json`, joins
+the model's chunk files in order (each checked against its sha256 name) and writes
+OUT/isnet-<variant>.onnx atomically, with the package's licence beside it. The licence is AGPL-3.0:
+the file is fetched by each user and never committed to bike8d. Prints the path for --segmenter.
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import json
+import os
+import shutil
+import subprocess
+import sys
+import tarfile
+import tempfile
+
+PACKAGE = "@imgly/background-removal-data@1.4.5"
+VARIANTS = ("small", "medium")  # 44 MB (quantised) / 88 MB
+
+
+def assemble(dist: str, variant: str, out_path: str) -> None:
+    with open(os.path.join(dist, "resources.json")) as f:
+        entry = json.load(f).get(f"/models/{variant}")
+    if entry is None:
+        raise SystemExit(f"{dist}/resources.json: no /models/{variant}")
+    tmp = out_path + ".tmp"
+    with open(tmp, "wb") as out:
+        for chunk in entry["chunks"]:
+            with open(os.path.join(dist, chunk["hash"]), "rb") as f:
+                data = f.read()
+            if hashlib.sha256(data).hexdigest() != chunk["hash"]:
+                raise SystemExit(f"chunk {chunk['hash']}: its content does not match its sha256 name")
+            out.write(data)
+    if os.path.getsize(tmp) != entry["size"]:
+        raise SystemExit(f"/models/{variant}: {os.path.getsize(tmp)} bytes assembled, {entry['size']} listed")
+    os.replace(tmp, out_path)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--variant", choices=VARIANTS, default="small")
+    ap.add_argument("--out", default=os.path.expanduser("~/.cache/bike8d/segmenter"))
+    ap.add_argument("--package", default=None, help="an already downloaded .tgz of the npm package")
+    a = ap.parse_args()
+    os.makedirs(a.out, exist_ok=True)
+    target = os.path.join(a.out, f"isnet-{a.variant}.onnx")
+    with tempfile.TemporaryDirectory() as d:
+        tgz = a.package
+        if tgz is None:
+            if shutil.which("npm") is None:
+                raise SystemExit("npm is not installed (Debian: apt-get install npm); "
+                                 "or pass --package FILE.tgz")
+            r = subprocess.run(["npm", "pack", PACKAGE, "--pack-destination", d], capture_output=True,
+                               text=True)
+            if r.returncode:
+                raise SystemExit(f"npm pack {PACKAGE} failed:\n{r.stderr[-1500:]}")
+            tgz = os.path.join(d, r.stdout.strip().splitlines()[-1])
+        with tarfile.open(tgz) as t:
+            t.extractall(d, filter="data")
+        assemble(os.path.join(d, "package", "dist"), a.variant, target)
+        shutil.copy(os.path.join(d, "package", "LICENSE.md"), os.path.join(a.out, "LICENSE-isnet.md"))
+    print(f"wrote {target} (licence AGPL-3.0: {os.path.join(a.out, 'LICENSE-isnet.md')}); "
+          f"use it with --segmenter {target}", file=sys.stderr)
+    print(target)
+
+
+if __name__ == "__main__":
+    main()
