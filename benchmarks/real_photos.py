@@ -1,10 +1,11 @@
 """Where the model stands on real photographs: the real-photo dev set (scripts/real_dev.py builds it).
 
     python scripts/real_dev.py --out DEV            # the dev set as a SPEC §5 folder
-    python benchmarks/real_photos.py --data DEV [--model CKPT_OR_RUN] --out OUT
+    python benchmarks/real_photos.py --data DEV [--model CKPT_OR_RUN] [--fov DEG] [--segmenter ONNX] --out OUT
 
 Per box kind (the cyclist box `bbox`, and the bicycle's own `bbox_bicycle`), with each photo's camera
-as `bike8d predict` picks it (EXIF focal length, else the SPEC default scaled to the photo):
+as `bike8d predict` picks it (EXIF focal length, else --fov as an estimate, else the SPEC default
+scaled to the photo), the network seeing the photo as it is or greyed by the segmenter:
 - facing: for side and three-quarter views, is the front wheel on the correct side (the sign of
   cos heading)? front/rear: for front and rear views, towards or away from the camera (sign of sin)?
 - heading error: |predicted - labelled heading| (wrapped), median over all bicycles and per view.
@@ -113,6 +114,7 @@ def main() -> None:
     ap.add_argument("--out", required=True)
     ap.add_argument("--fov", type=float, default=None,
                     help="horizontal field of view (deg) of photos without EXIF (default: SPEC camera's)")
+    ap.add_argument("--segmenter", default=None, help="grey the background with this IS-Net ONNX first")
     args = ap.parse_args()
     doc = json.load(open(os.path.join(args.data, ANNOTATIONS)))
     images = {im["id"]: im for im in doc["images"]}
@@ -121,9 +123,16 @@ def main() -> None:
     Ks = {i: Camera(K=camera_for(p, fov=None if p.focal_35mm else args.fov)[0], width=p.width,
                     height=p.height) for i, p in photos.items()}
     anns = doc["annotations"]
-    metrics, tiles = {"model": pred.meta.get("path"), "photos": len(images)}, []
+    seen = {i: p.rgb for i, p in photos.items()}  # what the network sees
+    if args.segmenter:
+        from bike8d.photos.segmenter import Segmenter
+
+        seg = Segmenter(args.segmenter)
+        seen = {i: seg.suppress(rgb) for i, rgb in seen.items()}
+    metrics, tiles = {"model": pred.meta.get("path"), "segmenter": args.segmenter, "fov": args.fov,
+                      "photos": len(images)}, []
     for kind, field in KINDS.items():
-        items = [(photos[a["image_id"]].rgb, [a[field]], Ks[a["image_id"]], a["image_id"]) for a in anns]
+        items = [(seen[a["image_id"]], [a[field]], Ks[a["image_id"]], a["image_id"]) for a in anns]
         preds = [r[0] for r in pred.predict_many(items)]
         metrics[kind] = score(preds, anns, [Ks[a["image_id"]] for a in anns])
         write_json_atomic(os.path.join(args.out, f"predictions_{kind}.json"), preds)
