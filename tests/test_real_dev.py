@@ -90,7 +90,9 @@ def test_benchmark_scoring_known_values(bench):
         {"heading_deg": -170, "keypoints_2d": [[100.0, 115.0]] * 11, "keypoints_3d": [[0, 0, 0]] * 11},
         {"heading_deg": 60, "keypoints_2d": [[100.0, 115.0]] * 11, "keypoints_3d": [[0, 0, 0]] * 11},
     ]
-    m = bench.score(preds, anns, [np.eye(3)] * 2)
+    from bike8d.geometry.camera import Camera
+
+    m = bench.score(preds, anns, [Camera(K=np.eye(3))] * 2)
     assert m["facing_side_correct"] == [0, 1]  # 10 vs -170: the wrong side
     assert m["front_rear_correct"] == [1, 1]  # 90 vs 60: both towards the camera
     assert m["heading_error_median"] == pytest.approx(105.0)  # median of 180 and 30
