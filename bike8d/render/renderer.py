@@ -30,6 +30,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from bike8d.errors import Bike8dError
+from bike8d.geometry.box3d import CORNER_BITS
 from bike8d.geometry.camera import Camera
 from bike8d.render.lighting import Lighting
 
@@ -166,7 +167,7 @@ def frame_region(camera: Camera, boxes: np.ndarray, margin: int = REGION_MARGIN)
     """
     W, H = camera.width, camera.height
     pts = np.asarray(boxes, float).reshape(-1, 3)
-    xc = (pts - np.asarray(camera.C, float)) @ np.asarray(camera.R, float).T
+    xc = camera.to_camera(pts)
     if len(pts) == 0 or (xc[:, 2] <= NEAR).any():
         return 0, 0, W, H
     uv = (xc @ np.asarray(camera.K, float).T)[:, :2] / xc[:, 2:3]
@@ -193,6 +194,12 @@ def vertex_data(mesh) -> np.ndarray:
     return np.concatenate([pos, nrm], -1).reshape(-1, 6).astype(np.float32)
 
 
+def _mesh_corners(mesh) -> np.ndarray:
+    """(8, 3) corners of a mesh's axis-aligned bounding box, in its own frame."""
+    lo, hi = np.asarray(mesh.bounds, float)
+    return np.where(CORNER_BITS, hi, lo)
+
+
 def srgb_to_linear(c) -> np.ndarray:
     c = np.clip(np.asarray(c, float), 0.0, 1.0)
     return np.where(c <= 0.04045, c / 12.92, ((c + 0.055) / 1.055) ** 2.4)
@@ -210,18 +217,14 @@ class GpuMesh:
         fmt = [(self.vbo, "3f 3f", "in_pos", "in_normal")]
         self.vao_shade = self._ctx.vertex_array(renderer.shade_prog, fmt)
         self.vao_geom = self._ctx.vertex_array(renderer.geom_prog, [(self.vbo, "3f 12x", "in_pos")])
-        lo, hi = np.asarray(mesh.bounds, float)
-        self.corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1])
-                                 for z in (lo[2], hi[2])])  # (8, 3) bounding box, mesh frame
+        self.corners = _mesh_corners(mesh)  # (8, 3) bounding box, mesh frame
 
     def update(self, mesh) -> None:
         """Replace the vertices (same triangle count: written in place; else a new buffer)."""
         data = vertex_data(mesh)
         if len(data) == self.num_vertices:
             self.vbo.write(data.tobytes())
-            lo, hi = np.asarray(mesh.bounds, float)
-            self.corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1])
-                                     for z in (lo[2], hi[2])])
+            self.corners = _mesh_corners(mesh)
             return
         self.release()
         self.__init__(self._renderer, mesh)
@@ -332,16 +335,9 @@ class Renderer:
         if x1 <= x0 or y1 <= y0:
             return RenderResult(rgba=rgba, depth=depth, index=index)
         fbo_ms, fbo_rgba, fbo_geom = self._target(x1 - x0, y1 - y0)
-        viewproj = view_projection(camera, region=region, size=fbo_ms.size).T.astype("f4").tobytes()
-        C = tuple(float(c) for c in camera.C)
         ctx = self.ctx
-        ctx.enable(moderngl.DEPTH_TEST)
-        ctx.disable(moderngl.CULL_FACE)
-        sp, gp = self.shade_prog, self.geom_prog
-        for prog in (sp, gp):
-            prog["u_viewproj"].write(viewproj)
-            prog["u_cam"].value = C
-        gp["u_axis"].value = tuple(float(a) for a in camera.axis)
+        self._use_camera(camera, region, fbo_ms.size)
+        sp = self.shade_prog
         for name in ("key_dir", "key_color", "fill_dir", "fill_color"):
             sp[f"u_{name.replace('color', 'col')}"].value = tuple(getattr(lighting, name))
         sp["u_sky"].value = tuple(lighting.sky_color)
@@ -368,6 +364,19 @@ class Renderer:
         depth[y0:y1, x0:x1] = np.where(idx >= 0, geom[..., 0], np.inf)
         return RenderResult(rgba=rgba, depth=depth, index=index)
 
+    def _use_camera(self, camera: Camera, region, size: tuple[int, int]) -> None:
+        """Depth test on, no culling, and both programs set to draw `region` of `camera`'s image into a
+        framebuffer of `size` (every target of one size shares it)."""
+        import moderngl
+
+        self.ctx.enable(moderngl.DEPTH_TEST)
+        self.ctx.disable(moderngl.CULL_FACE)
+        viewproj = view_projection(camera, region=region, size=size).T.astype("f4").tobytes()
+        for prog in (self.shade_prog, self.geom_prog):
+            prog["u_viewproj"].write(viewproj)
+            prog["u_cam"].value = tuple(float(c) for c in camera.C)
+        self.geom_prog["u_axis"].value = tuple(float(a) for a in camera.axis)
+
     def _geometry(self, items, models: list[bytes], fbo_geom, region) -> np.ndarray:
         """The one-sample geometry pass into fbo_geom (programs already set up) -> (h, w, 2) float32
         (camera depth, item index + 1) over the region."""
@@ -387,7 +396,6 @@ class Renderer:
     def silhouette(self, items: Sequence[DrawItem], camera: Camera | None = None) -> np.ndarray:
         """(H, W) bool: the pixels whose centre some item covers (one sample a pixel, nothing else drawn)
         -- e.g. the bicycle alone, parts hidden behind its rider included."""
-        import moderngl
 
         camera = camera or self.camera
         mask = np.zeros((camera.height, camera.width), bool)
@@ -396,12 +404,7 @@ class Renderer:
         if x1 <= x0 or y1 <= y0:
             return mask
         fbo_geom = self._target(x1 - x0, y1 - y0)[2]
-        self.ctx.enable(moderngl.DEPTH_TEST)
-        gp = self.geom_prog
-        viewproj = view_projection(camera, region=region, size=fbo_geom.size)
-        gp["u_viewproj"].write(viewproj.T.astype("f4").tobytes())
-        gp["u_cam"].value = tuple(float(c) for c in camera.C)
-        gp["u_axis"].value = tuple(float(a) for a in camera.axis)
+        self._use_camera(camera, region, fbo_geom.size)
         models = [np.asarray(it.model, float).T.astype("f4").tobytes() for it in items]
         mask[y0:y1, x0:x1] = self._geometry(items, models, fbo_geom, region)[..., 1] > 0
         return mask
