@@ -8,13 +8,12 @@ import logging
 import os
 from pathlib import Path
 
-import numpy as np
 import torch
 
 from bike8d.atomic import write_json_atomic
 from bike8d.data.loader import RealDataset, SyntheticDataset, load_split
 from bike8d.errors import Bike8dError
-from bike8d.geometry.camera import DEFAULT_C, Camera
+from bike8d.geometry.camera import Camera
 from bike8d.losses import LossConfig, compute_losses
 from bike8d.model.checkpoint import load_model
 from bike8d.predictor import carry_to_camera, spec_cameras, to_predictions
@@ -77,9 +76,8 @@ def predict(
         if not model.cfg.camera_aware:
             kc = fitted["canonical"].double().cpu().numpy()
             for p, k, s, Kn in zip(new, kc, samples, cams["K"].double().cpu().numpy()):
-                if not _is_spec(s, Kn):
-                    carry_to_camera(p, k, Camera(K=Kn, width=s.width, height=s.height),
-                                    Camera(K=s.K, C=s.C, R=s.R, width=s.width, height=s.height))
+                carry_to_camera(p, k, Camera(K=Kn, width=s.width, height=s.height),
+                                Camera(K=s.K, C=s.C, R=s.R, width=s.width, height=s.height))
         preds += new
         if loss_cfg is not None:
             terms = compute_losses(
@@ -95,12 +93,6 @@ def predict(
                 sums[k] = sums.get(k, 0.0) + float(v) * len(samples)
         n += len(samples)
     return preds, {k: v / max(n, 1) for k, v in sums.items()}
-
-
-def _is_spec(sample, K_spec: np.ndarray) -> bool:
-    """Whether a sample's camera is the SPEC camera (scaled to its image): a fixed-camera network's own."""
-    return bool(np.allclose(sample.K, K_spec) and np.allclose(sample.C, DEFAULT_C)
-                and np.allclose(sample.R, np.eye(3)))
 
 
 def ground_truth(root: str) -> dict:

@@ -106,7 +106,9 @@ def carry_to_camera(pred: dict, canonical: np.ndarray, net: Camera, cam: Camera)
     """A fixed-camera network's prediction, made as if through `net` (its training camera: the SPEC's,
     R = I, scaled to the image), re-read for the photo's camera `cam`: the translation along the same
     pixel ray for cam's K (`retarget_translation`), then the camera-frame pose carried into cam's world
-    (`camera_to_world`). Updates pose8d, keypoints_3d and heading in place."""
+    (`camera_to_world`). Updates pose8d, keypoints_3d and heading in place; nothing when cam is net."""
+    if all(np.allclose(getattr(cam, a), getattr(net, a)) for a in ("K", "C", "R")):
+        return
     pose = pose_from_dict(pred["pose8d"])
     T = retarget_translation(pose[None, list(TRANSLATION)], np.asarray(net.K), np.asarray(cam.K), net.C)[0]
     pose[list(TRANSLATION)] = T - net.C  # camera coordinates (the training camera has R = I)
@@ -119,12 +121,10 @@ def carry_to_camera(pred: dict, canonical: np.ndarray, net: Camera, cam: Camera)
 def spec_cameras(camera: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
     """A batch's cameras (K, C, R, size) replaced by the SPEC camera scaled to each image's size: what a
     fixed-camera network assumes."""
-    size = camera["size"].double()
-    K = torch.as_tensor(Camera.default().K, dtype=torch.float64).repeat(len(size), 1, 1)
-    K[:, 0] *= (size[:, 0] / 512)[:, None]
-    K[:, 1] *= (size[:, 1] / 512)[:, None]
+    size = camera["size"].cpu().numpy()
+    K = np.stack([Camera.default(int(w), int(h)).K for w, h in size])
     dt, dev = camera["K"].dtype, camera["K"].device
-    return {**camera, "K": K.to(dt).to(dev),
+    return {**camera, "K": torch.as_tensor(K, dtype=dt, device=dev),
             "C": torch.as_tensor(DEFAULT_C, dtype=dt, device=dev).expand(len(size), 3),
             "R": torch.eye(3, dtype=dt, device=dev).expand(len(size), 3, 3)}
 

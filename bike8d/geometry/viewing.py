@@ -41,7 +41,7 @@ def _box_centre_side(box: torch.Tensor):
 def box_rays(box: torch.Tensor, K: torch.Tensor, R: torch.Tensor | None = None) -> torch.Tensor:
     """World unit rays (..., 3) through the centres of boxes (..., 4)."""
     cx, cy, _ = _box_centre_side(box)
-    return rays(torch.stack([cx, cy], -1)[..., None, :], K, None if R is None else R)[..., 0, :]
+    return rays(torch.stack([cx, cy], -1)[..., None, :], K, R)[..., 0, :]
 
 
 @numpy_compatible
