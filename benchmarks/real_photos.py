@@ -1,7 +1,11 @@
 """Where the model stands on real photographs: the real-photo dev set (scripts/real_dev.py builds it).
 
     python scripts/real_dev.py --out DEV            # the dev set as a SPEC §5 folder
-    python benchmarks/real_photos.py --data DEV [--model CKPT_OR_RUN] [--fov DEG] [--segmenter ONNX] --out OUT
+    python benchmarks/real_photos.py --data DEV [--model CKPT_OR_RUN] [--fov DEG] [--segmenter ONNX]
+        [--masks DIR] [--split val|train|all] --out OUT
+
+Scored on the dev set's held-out part (`split` "val" in labels.json) unless --split says otherwise: the
+"train" part is what `bike8d train --real DEV` may learn from, so its photos are never benchmarked.
 
 Per box kind (the cyclist box `bbox`, and the bicycle's own `bbox_bicycle`), with each photo's camera
 as `bike8d predict` picks it (EXIF focal length, else --fov as an estimate, else the SPEC default
@@ -107,6 +111,22 @@ def tile(rgb, pred, cam: Camera, ann) -> Image.Image:
     return crop
 
 
+def cached_mask(seg, rgb: np.ndarray, folder: str | None, name: str) -> np.ndarray:
+    """The segmenter's mask of a photo, read from / written to folder/<name>.npy when a folder is given."""
+    if folder is None:
+        return seg.mask(rgb)
+    path = os.path.join(folder, os.path.splitext(name)[0] + ".npy")
+    if os.path.isfile(path):
+        m = np.load(path).astype(np.float32)
+        if m.shape == rgb.shape[:2]:
+            return m
+    m = seg.mask(rgb)
+    os.makedirs(folder, exist_ok=True)
+    np.save(path + ".tmp.npy", m.astype(np.float16))
+    os.replace(path + ".tmp.npy", path)
+    return m
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--data", required=True, help="the dev set folder (scripts/real_dev.py --out)")
@@ -115,22 +135,30 @@ def main() -> None:
     ap.add_argument("--fov", type=float, default=None,
                     help="horizontal field of view (deg) of photos without EXIF (default: SPEC camera's)")
     ap.add_argument("--segmenter", default=None, help="grey the background with this IS-Net ONNX first")
+    ap.add_argument("--masks", default=None,
+                    help="folder caching the segmenter's masks (one .npy a photo, keyed by its name)")
+    ap.add_argument("--split", default="val", choices=["val", "train", "all"],
+                    help="the dev set's part: val (held out from training, default), train, or all")
     args = ap.parse_args()
     doc = json.load(open(os.path.join(args.data, ANNOTATIONS)))
-    images = {im["id"]: im for im in doc["images"]}
+    anns = [a for a in doc["annotations"] if args.split == "all" or a.get("split", "val") == args.split]
+    if not anns:
+        raise SystemExit(f"{args.data}: no bicycles in split {args.split!r}")
+    used = {a["image_id"] for a in anns}
+    images = {im["id"]: im for im in doc["images"] if im["id"] in used}
     pred = Predictor.from_checkpoint(args.model) if args.model else Predictor.from_pretrained()
     photos = {i: load_image(os.path.join(args.data, im["file_name"])) for i, im in images.items()}
     Ks = {i: Camera(K=camera_for(p, fov=None if p.focal_35mm else args.fov)[0], width=p.width,
                     height=p.height) for i, p in photos.items()}
-    anns = doc["annotations"]
     seen = {i: p.rgb for i, p in photos.items()}  # what the network sees
     if args.segmenter:
         from bike8d.photos.segmenter import Segmenter
 
         seg = Segmenter(args.segmenter)
-        seen = {i: seg.suppress(rgb) for i, rgb in seen.items()}
+        seen = {i: seg.suppress(rgb, cached_mask(seg, rgb, args.masks, images[i]["file_name"]))
+                for i, rgb in seen.items()}
     metrics, tiles = {"model": pred.meta.get("path"), "segmenter": args.segmenter, "fov": args.fov,
-                      "photos": len(images)}, []
+                      "split": args.split, "photos": len(images)}, []
     for kind, field in KINDS.items():
         items = [(seen[a["image_id"]], [a[field]], Ks[a["image_id"]], a["image_id"]) for a in anns]
         preds = [r[0] for r in pred.predict_many(items)]
@@ -144,7 +172,7 @@ def main() -> None:
     for k, t in enumerate(tiles):
         sheet.paste(t, ((k % cols) * TILE, (k // cols) * TILE))
     sheet.save(os.path.join(args.out, "sheet.png"))
-    print(f"{len(anns)} bicycles in {len(images)} photos; model {metrics['model']}\n")
+    print(f"{len(anns)} bicycles in {len(images)} photos (split {args.split}); model {metrics['model']}\n")
     print(
         "| box | facing side (side, 3/4) | front vs rear | median heading error | within 45° "
         "| PCK@0.1 pose / net | PCK@0.2 pose / net |"

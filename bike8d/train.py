@@ -29,11 +29,19 @@ from torch.utils.tensorboard import SummaryWriter
 from tqdm import tqdm
 
 from bike8d.atomic import write_json_atomic
-from bike8d.data.loader import RealDataset, SyntheticDataset, kappa_mu, load_split
+from bike8d.data.loader import Looks, RealDataset, SyntheticDataset, kappa_mu, load_split
 from bike8d.errors import Bike8dError
 from bike8d.evaluate import eval_dataset, ground_truth, predict
 from bike8d.losses import LossConfig, compute_losses, total_loss
-from bike8d.model.checkpoint import BEST, LAST, load_optimizer, load_weights, read_checkpoint, save_checkpoint
+from bike8d.model.checkpoint import (
+    BEST,
+    LAST,
+    default_weights,
+    load_optimizer,
+    load_weights,
+    read_checkpoint,
+    save_checkpoint,
+)
 from bike8d.model.config import set_path, to_dict, update
 from bike8d.model.network import Bike8dNet, NetworkConfig, build_network
 
@@ -64,6 +72,12 @@ class TrainConfig:
     flip_p: float = 0.5  # horizontal flip probability of real samples (paper 0.5)
     box_kind: str = "cyclist"  # synthetic boxes: "cyclist" (bbox), "bicycle" (bbox_bicycle) or "either"
     box_noise: float = 0.0  # detector-like box jitter (data.loader.jitter_box; 1 = its ranges, 0 = exact)
+    colour: float = 0.0  # probability of the foreground's brightness / contrast / saturation jitter
+    photo: float = 0.0  # probability of a camera's look on an item (exposure, blur, noise, JPEG, ...)
+    clutter: float = 0.0  # probability of distractors behind and occluders in front of the bicycle
+    mask_grey: float = 0.0  # probability of the background greyed by a segmenter-like mask (--segmenter)
+    init: str | None = None  # start from this checkpoint's weights: file, run folder or "default" (the
+    # shipped model); fine-tuning. The network config must be the checkpoint's
     checkpoint_every: int = 200  # steps between last.safetensors writes (also at every epoch end)
     val_every: int = 1  # epochs between validations (loss terms, SPEC §7 metrics)
     val_max: int = 0  # samples used by intermediate validations (0: all); the final one uses all
@@ -255,6 +269,18 @@ def _scalars(metrics: dict, prefix: str = "val") -> dict[str, float]:
     return out
 
 
+def init_weights(net: Bike8dNet, mc: NetworkConfig, path: str) -> None:
+    """Load a checkpoint's weights into a fresh network of the same model config (train.init; "default":
+    the model shipped in the package)."""
+    tensors, meta = read_checkpoint(default_weights() if path == "default" else path)
+    saved = config_from_dict(meta["config"], f"train.init {path}").model
+    diff = [k for k, v in to_dict(mc).items() if to_dict(saved).get(k) != v]
+    if diff:
+        raise Bike8dError(f"train.init {path}: its model config differs in {', '.join(diff)}")
+    load_weights(net, tensors, meta["path"])
+    log.info("initialised from %s", meta["path"])
+
+
 def train(cfg: Config, data: str, out: str, real: str | None = None, resume: bool = False) -> dict:
     """Train; returns the final validation metrics (also OUT/metrics.json, OUT/predictions.json)."""
     rank, world, device = _dist_setup(cfg.train)
@@ -291,12 +317,15 @@ def train(cfg: Config, data: str, out: str, real: str | None = None, resume: boo
         bank_seed=cfg.train.seed,
         box_kind=cfg.train.box_kind,
         box_noise=cfg.train.box_noise,
+        looks=Looks(colour=cfg.train.colour, photo=cfg.train.photo, clutter=cfg.train.clutter,
+                    mask_grey=cfg.train.mask_grey),
     )
     val_ds = eval_dataset(val_samples, data, mc, cfg.train.backgrounds, True, cfg.train.background_scale)
     real_ds = None
     if real is not None:
         _, real_samples = load_split(real, "train", synthetic=False)
-        real_ds = RealDataset(real_samples, real, mc.crop_size, mc.image_size, flip_p=cfg.train.flip_p)
+        real_ds = RealDataset(real_samples, real, mc.crop_size, mc.image_size, flip_p=cfg.train.flip_p,
+                              box_kind=cfg.train.box_kind)
 
     net = build_network(mc, torch.tensor(kappa_mu(train_samples))).to(device)
     if cfg.train.channels_last:
@@ -311,6 +340,8 @@ def train(cfg: Config, data: str, out: str, real: str | None = None, resume: boo
         "best_val": None,
         "train_seconds": 0.0,
     }
+    if cfg.train.init and not resume:
+        init_weights(net, cfg.model, cfg.train.init)
     if resume:
         tensors, meta = read_checkpoint(last)
         saved = config_from_dict(meta["config"], f"checkpoint {last}")

@@ -122,7 +122,7 @@ def coco(photos: list[dict], present: set[str]) -> dict:
                     "heading_deg": b["heading_deg"],
                     "rider": b["rider"],
                     "bike_type": b.get("bike_type"),
-                    "split": "val",
+                    "split": p.get("split", "val"),
                 }
             )
     return {

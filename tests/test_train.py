@@ -413,3 +413,19 @@ def test_detector_like_boxes(sets):
     alpha_again = recrop(alpha_cached, context_box(s[0].bbox), b, 40)[..., 3].astype(float)
     assert np.abs(alpha_direct - alpha_again).mean() < 12  # the same silhouette, resampled twice
     assert torch.equal(ds[(0, 5)]["crop"], item["crop"])  # seeded
+
+
+def test_init_starts_from_a_checkpoints_weights(full_run, sets, tmp_path):
+    """train.init: step 0 of a new run holds the given checkpoint's weights; another network is refused."""
+    synth, _ = sets
+    out, _, cfg = full_run
+    src, _ = read_checkpoint(out / "best.safetensors")
+    cfg0 = load_config(tiny_yaml(tmp_path / "t.yaml", epochs=1, max_steps=1, lr=1e-12, warmup_steps=0),
+                       [f"train.init={out}"])
+    train(cfg0, synth, str(tmp_path / "ft"))
+    got, _ = read_checkpoint(tmp_path / "ft" / "last.safetensors")
+    names = [k for k in src if k.startswith("model.") and src[k].is_floating_point() and "running_" not in k]
+    assert names and all(torch.allclose(got[k], src[k], atol=1e-6) for k in names)
+    wider = load_config(tiny_yaml(tmp_path / "w.yaml"), [f"train.init={out}", "model.head_hidden=7"])
+    with pytest.raises(Bike8dError, match="model config differs in head_hidden"):
+        train(wider, synth, str(tmp_path / "bad"))

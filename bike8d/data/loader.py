@@ -24,7 +24,8 @@ import numpy as np
 import torch
 from PIL import Image
 
-from bike8d.data import coco, composite
+from bike8d.data import coco, composite, looks
+from bike8d.data.looks import Looks
 from bike8d.errors import Bike8dError
 from bike8d.geometry.crop import box_info, crop_points, normalise_crop, recrop, warp_crop
 from bike8d.kinematics.keypoints import FLIP_PERMUTATION, NUM_KEYPOINTS
@@ -151,12 +152,14 @@ def _chw(a: np.ndarray) -> torch.Tensor:
     return torch.from_numpy(np.ascontiguousarray(a.transpose(2, 0, 1)))
 
 
-def make_item(rgb: np.ndarray, sample, crop_size: int, image_size: int, flip: bool = False) -> dict:
-    """Crop, resize and pack one (image, annotation); optional horizontal flip (swaps L/R keypoints)."""
+def make_item(rgb: np.ndarray, sample, crop_size: int, image_size: int, flip: bool = False,
+              box=None) -> dict:
+    """Crop, resize and pack one (image, annotation); optional horizontal flip (swaps L/R keypoints).
+    box: the crop's box on the unflipped image (the sample's bbox when None)."""
     H, W = rgb.shape[:2]
     if flip:
         rgb = np.ascontiguousarray(rgb[:, ::-1])
-    item = _targets(sample, W, H, crop_size, flip)
+    item = _targets(sample, W, H, crop_size, flip, box)
     item["crop"] = _chw(warp_crop(rgb, item["box"].double().numpy(), crop_size))  # (3, S, S)
     item["image"] = _chw(cv2.resize(rgb, (image_size, image_size), interpolation=cv2.INTER_AREA))  # (3, F, F)
     return item
@@ -196,13 +199,14 @@ class SyntheticDataset(torch.utils.data.Dataset):
         bank_seed: int = 0,
         box_kind: str = "cyclist",
         box_noise: float = 0.0,
+        looks: Looks | None = None,
     ):
         check_samples(samples, root, synthetic=True)
         if box_kind not in BOX_KINDS:
             raise Bike8dError(f"train.box_kind: one of {list(BOX_KINDS)}, got {box_kind!r}")
         if not 0.0 <= box_noise <= 2.0:
             raise Bike8dError(f"train.box_noise: must be in [0, 2] (1 = detector-like), got {box_noise}")
-        self.box_kind, self.box_noise = box_kind, box_noise
+        self.box_kind, self.box_noise, self.looks = box_kind, box_noise, looks or Looks()
         self._context = augment and (box_noise > 0 or box_kind != "cyclist")
         self.samples, self.crop_size, self.image_size = list(samples), crop_size, image_size
         self.backgrounds = composite.Backgrounds(backgrounds)
@@ -275,23 +279,58 @@ class SyntheticDataset(torch.utils.data.Dataset):
         k = bg.shape[1] / W  # background pixels per image pixel
         bg_crop = warp_crop(bg, box * k, self.crop_size)  # zeros outside the image, as the crop
         bg_full = cv2.resize(bg, (self.image_size, self.image_size), interpolation=cv2.INTER_AREA)
-        item["crop"] = _chw(composite.alpha_blend(fg_crop, bg_crop))  # (3, S, S)
-        item["image"] = _chw(composite.alpha_blend(fg_full, bg_full))  # (3, F, F)
+        if self.augment and self.looks.any:
+            crop, image = self._looks(np.random.default_rng(int(rng.integers(2**63))), fg_crop, fg_full,
+                                      bg_crop, bg_full, box, W)
+        else:
+            crop, image = composite.alpha_blend(fg_crop, bg_crop), composite.alpha_blend(fg_full, bg_full)
+        item["crop"] = _chw(crop)  # (3, S, S)
+        item["image"] = _chw(image)  # (3, F, F)
         item["index"] = torch.tensor(index)
         return item
+
+    def _looks(self, rng, fg_crop, fg_full, bg_crop, bg_full, box, W: int) -> tuple[np.ndarray, np.ndarray]:
+        """Composite with the sim-to-real levers of data.looks (each drawn from rng at its probability)."""
+        L = self.looks
+        u = rng.random(4)  # one draw a lever, whatever is on, so switching one leaves the others' draws
+        if u[0] < L.colour:
+            params = looks.draw_colour(rng)
+            fg_crop, fg_full = looks.colour_jitter(fg_crop, params), looks.colour_jitter(fg_full, params)
+        if u[1] < L.clutter:
+            other = int(rng.integers(len(self.samples)))
+            o_crop = self._cache[other][0] if self._cache is not None else self._foreground(other)[0]
+            bg_crop = looks.paste(bg_crop, o_crop, rng)
+        crop, image = composite.alpha_blend(fg_crop, bg_crop), composite.alpha_blend(fg_full, bg_full)
+        if u[1] < L.clutter:
+            crop = looks.occlude(crop, rng)
+        px_crop = self.crop_size / max(float(box[2]), float(box[3]), 1.0)  # crop px per photo px
+        px_image = self.image_size / W
+        if u[2] < L.mask_grey:
+            spoil = looks.MaskSpoil.draw(rng)
+            side = max(float(box[2]), float(box[3]))
+            crop = looks.grey_background(crop, spoil.mask(fg_crop[..., 3], side * px_crop))
+            image = looks.grey_background(image, spoil.mask(fg_full[..., 3], side * px_image))
+        if u[3] < L.photo:
+            look = looks.PhotoLook.draw(rng)
+            crop, image = look.apply(crop, px_crop), look.apply(image, px_image)
+        return crop, image
 
 
 class RealDataset(torch.utils.data.Dataset):
     """Real images with 2D keypoints and boxes; horizontal flip with probability flip_p (training)."""
 
-    def __init__(self, samples, root: str, crop_size: int, image_size: int, flip_p: float = 0.5):
+    def __init__(self, samples, root: str, crop_size: int, image_size: int, flip_p: float = 0.5,
+                 box_kind: str = "cyclist"):
         check_samples(samples, root, synthetic=False)
+        if box_kind not in BOX_KINDS:
+            raise Bike8dError(f"train.box_kind: one of {list(BOX_KINDS)}, got {box_kind!r}")
         self.samples, self.crop_size, self.image_size, self.flip_p = (
             list(samples),
             crop_size,
             image_size,
             flip_p,
         )
+        self.box_kind = box_kind
 
     def __len__(self) -> int:
         return len(self.samples)
@@ -299,8 +338,13 @@ class RealDataset(torch.utils.data.Dataset):
     def __getitem__(self, key) -> dict:
         index, seed = key if isinstance(key, tuple) else (key, key)
         s = self.samples[index]
-        flip = bool(np.random.default_rng(seed).random() < self.flip_p)
-        item = make_item(_read(s.file_name, "RGB"), s, self.crop_size, self.image_size, flip=flip)
+        rng = np.random.default_rng(seed)
+        flip = bool(rng.random() < self.flip_p)
+        box = None  # the sample's bbox (the cyclist box where there is a rider)
+        if s.bbox_bicycle is not None and (self.box_kind == "bicycle" or
+                                           (self.box_kind == "either" and rng.random() < 0.5)):
+            box = s.bbox_bicycle
+        item = make_item(_read(s.file_name, "RGB"), s, self.crop_size, self.image_size, flip=flip, box=box)
         item["index"] = torch.tensor(index)
         return item
 

@@ -15,10 +15,10 @@ import os
 import cv2
 import numpy as np
 
+from bike8d.data.looks import grey_background  # the same greying as training's simulated masks
 from bike8d.errors import Bike8dError
 
 MEAN, STD = 128.0, 256.0
-GREY = 128  # the background's value after suppression
 
 
 class Segmenter:
@@ -54,5 +54,4 @@ class Segmenter:
 
     def suppress(self, rgb: np.ndarray, mask: np.ndarray | None = None) -> np.ndarray:
         """The photo blended towards grey where the mask says background: rgb * m + GREY * (1 - m)."""
-        m = (self.mask(rgb) if mask is None else mask)[..., None]
-        return np.clip(rgb.astype(np.float32) * m + GREY * (1.0 - m) + 0.5, 0, 255).astype(np.uint8)
+        return grey_background(rgb, self.mask(rgb) if mask is None else mask)

@@ -32,7 +32,8 @@ def _export(tmp_path, size=32):
 
 
 def test_mask_and_suppress(tmp_path):
-    from bike8d.photos.segmenter import GREY, Segmenter
+    from bike8d.data.looks import GREY
+    from bike8d.photos.segmenter import Segmenter
 
     seg = Segmenter(_export(tmp_path))
     assert seg.size == 32
