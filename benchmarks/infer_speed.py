@@ -388,6 +388,24 @@ def row(
     }
 
 
+def measure_segmenter(args, rows: list[dict], notes: list[str]) -> None:
+    """The segmenter's mask and greying of one 640 x 480 photo (what `predict --segmenter` adds an image),
+    ONNX Runtime at --threads; the median of a few calls (it takes seconds)."""
+    from bike8d.photos.segmenter import Segmenter
+
+    seg = Segmenter(args.segmenter, threads=args.threads)
+    rgb = np.random.default_rng(0).integers(0, 256, (480, 640, 3), dtype=np.uint8)
+    seg.suppress(rgb)  # warm-up
+    times = []
+    for _ in range(max(2, args.paper_frames)):
+        t0 = time.perf_counter()
+        seg.suppress(rgb)
+        times.append(1000 * (time.perf_counter() - t0))
+    rows.append(row(f"segmenter {os.path.basename(args.segmenter)} ({seg.size} px input), a photo", 1, None,
+                    None, float(np.median(times))))
+    notes.append("segmenter: per photo, not per box: one mask serves every bicycle in it")
+
+
 def markdown(rows: list[dict]) -> str:
     def cell(v) -> str:
         return "—" if v is None else f"{v:.1f}"
@@ -474,12 +492,16 @@ def main() -> None:
     ap.add_argument("--no-onnx", action="store_true", help="skip ONNX Runtime")
     ap.add_argument("--no-paper-onnx", action="store_true", help="skip ONNX Runtime for the paper network")
     ap.add_argument("--out", default=None, help="also write the numbers to this JSON file")
+    ap.add_argument("--segmenter", default=None, metavar="ONNX",
+                    help="also time the optional IS-Net segmenter (scripts/get_segmenter.py) on a photo")
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
     rows: list[dict] = []
     notes: list[str] = []
     source, default_ms = measure_default(args, rows, notes)
     ratio = None if args.no_paper else measure_paper(args, rows, notes) / default_ms
+    if args.segmenter:
+        measure_segmenter(args, rows, notes)
     info = machine()
     print(markdown(rows))
     print()

@@ -38,6 +38,7 @@ from bike8d.photos.images import camera_for, load_image
 from bike8d.predictor import Predictor
 
 KINDS = {"cyclist": "bbox", "bicycle": "bbox_bicycle"}
+COMMITTED = os.path.join(os.path.dirname(os.path.abspath(__file__)), "real_dev", "images")
 TILE = 240
 
 
@@ -105,7 +106,8 @@ def tile(rgb, pred, cam: Camera, ann) -> Image.Image:
         (int(cx - side / 2), int(cy - side / 2 - 0.1 * side), int(cx + side / 2), int(cy + side / 2))
     ).resize((TILE, TILE))
     d = ImageDraw.Draw(crop)
-    text = f"{ann['view']}: label {ann['heading_deg']:.0f}, pred {pred['heading_deg']:.0f}"
+    part = "" if ann.get("split", "val") == "val" else " (trained on)"
+    text = f"{ann['view']}{part}: label {ann['heading_deg']:.0f}, pred {pred['heading_deg']:.0f}"
     d.rectangle([0, TILE - 16, TILE, TILE], fill=(0, 0, 0))
     d.text((3, TILE - 14), text, fill=(255, 255, 0))
     return crop
@@ -139,9 +141,14 @@ def main() -> None:
                     help="folder caching the segmenter's masks (one .npy a photo, keyed by its name)")
     ap.add_argument("--split", default="val", choices=["val", "train", "all"],
                     help="the dev set's part: val (held out from training, default), train, or all")
+    ap.add_argument("--committed-only", action="store_true",
+                    help="only the photos committed in benchmarks/real_dev/images (a sheet to publish)")
     args = ap.parse_args()
     doc = json.load(open(os.path.join(args.data, ANNOTATIONS)))
     anns = [a for a in doc["annotations"] if args.split == "all" or a.get("split", "val") == args.split]
+    if args.committed_only:
+        names = {im["id"]: im["file_name"] for im in doc["images"]}
+        anns = [a for a in anns if os.path.isfile(os.path.join(COMMITTED, names[a["image_id"]]))]
     if not anns:
         raise SystemExit(f"{args.data}: no bicycles in split {args.split!r}")
     used = {a["image_id"] for a in anns}

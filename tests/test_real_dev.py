@@ -70,6 +70,17 @@ def test_committed_photos_build_a_spec_dataset(tmp_path):
     ds = load_dataset(str(out))  # bike8d's own SPEC §5 reader accepts it
     assert len(ds) == sum(len(p["bicycles"]) for p in committed)
     assert all(s.bbox_bicycle is not None for s in ds.samples)
+    by_photo = {p["file_name"]: p["split"] for p in committed}  # each photo's part, on all its bicycles
+    assert all(s.split == by_photo[Path(s.file_name).name] for s in ds.samples)
+
+
+def test_split_holds_out_whole_photos_of_every_view():
+    parts = {p["split"] for p in LABELS}
+    assert parts == {"train", "val"}
+    for part in parts:
+        bikes = [b for p in LABELS if p["split"] == part for b in p["bicycles"]]
+        assert {b["view"] for b in bikes} == VIEWS, part  # front and rear views on both sides
+        assert len(bikes) >= 20
 
 
 @pytest.fixture(scope="module")

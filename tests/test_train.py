@@ -89,7 +89,11 @@ def test_config_errors_name_file_and_key(tmp_path):
         load_config(None, ["model.depth=3"])
     with pytest.raises(Bike8dError, match="cannot be read"):
         load_config(tmp_path / "missing.yaml")
-    assert load_config(None, ["train.lr=1e-4", "loss.disabled=[ps]"]).loss.disabled == ["ps"]
+    cfg = load_config(None, ["train.lr=1e-4", "loss.disabled=[ps]"])
+    assert cfg.loss.disabled == ["ps"]
+    assert cfg.train.lr == 1e-4 and isinstance(cfg.train.lr, float)  # YAML 1.1 reads "1e-4" as a string
+    with pytest.raises(Bike8dError, match=r"--set train\.lr: train: lr: expected a number, got 'fast'"):
+        load_config(None, ["train.lr=fast"])
 
 
 # --- data errors -----------------------------------------------------------------------------------

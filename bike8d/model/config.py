@@ -23,6 +23,11 @@ def _coerce(value, hint, where: str):
     args = typing.get_args(hint)
     if hint is float and isinstance(value, int | float) and not isinstance(value, bool):
         return float(value)
+    if hint is float and isinstance(value, str):  # YAML 1.1 reads 1e-4 (no dot) as a string
+        try:
+            return float(value)
+        except ValueError:
+            raise Bike8dError(f"{where}: expected a number, got {value!r}") from None
     if hint is int and isinstance(value, bool):
         raise Bike8dError(f"{where}: expected an integer, got {value!r}")
     if hint is int and isinstance(value, float) and value.is_integer():
