@@ -60,10 +60,12 @@ def full_run(sets, tmp_path_factory):
 
 
 # --- configs ---------------------------------------------------------------------------------------
-@pytest.mark.parametrize("name", ["paper", "cpu", "quick", "wild"])
+@pytest.mark.parametrize("name", ["paper", "cpu", "quick", "wild", "photo"])
 def test_shipped_configs_load(name):
     cfg = load_config(ROOT / "configs" / f"{name}.yaml")
     assert isinstance(cfg, Config)
+    if name == "photo":  # the shipped model's network, so that train.init can start from it
+        assert cfg.model == load_config(ROOT / "configs" / "cpu.yaml").model and cfg.train.init == "default"
     if name == "paper":
         assert (
             cfg.model.encoder,
@@ -433,3 +435,16 @@ def test_init_starts_from_a_checkpoints_weights(full_run, sets, tmp_path):
     wider = load_config(tiny_yaml(tmp_path / "w.yaml"), [f"train.init={out}", "model.head_hidden=7"])
     with pytest.raises(Bike8dError, match="model config differs in head_hidden"):
         train(wider, synth, str(tmp_path / "bad"))
+
+
+def test_init_default_is_the_shipped_model():
+    """configs/photo.yaml's train.init "default" loads the weights shipped in the package."""
+    from bike8d.model.checkpoint import default_weights
+    from bike8d.train import init_weights
+
+    cfg = load_config(ROOT / "configs" / "photo.yaml")
+    net = build_network(cfg.model, torch.zeros(11, 3))
+    init_weights(net, cfg.model, "default")
+    shipped, _ = read_checkpoint(default_weights())
+    sd = net.state_dict()
+    assert all(torch.equal(sd[k[len("model."):]], v) for k, v in shipped.items() if k.startswith("model."))
