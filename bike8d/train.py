@@ -62,6 +62,7 @@ class TrainConfig:
     seed: int = 0  # data order, augmentation, initialisation
     num_workers: int = 0  # DataLoader worker processes
     backgrounds: str | None = None  # folder of background images; None: built-in procedural ones
+    background_photos: float = 1.0  # with a folder: the fraction of backgrounds from it (the rest procedural)
     augment_p: float = 0.25  # probability of the foreground UV rotation (paper 0.25)
     augment_degrees: float = 30.0  # its maximum angle (paper 30)
     background_scale: float = 1.0  # backgrounds drawn at this fraction of the image size (speed)
@@ -317,6 +318,7 @@ def train(cfg: Config, data: str, out: str, real: str | None = None, resume: boo
         bank_seed=cfg.train.seed,
         box_kind=cfg.train.box_kind,
         box_noise=cfg.train.box_noise,
+        background_photos=cfg.train.background_photos,
         looks=Looks(colour=cfg.train.colour, photo=cfg.train.photo, clutter=cfg.train.clutter,
                     mask_grey=cfg.train.mask_grey),
     )

@@ -59,6 +59,7 @@ train:
   background_scale: 0.5      # speed: backgrounds at half size
   background_bank: 256       # speed: 256 backgrounds drawn once, mirrored at random
   cache: true                # speed: foreground crops in memory
+  background_photos: 0.5     # with train.backgrounds: half its street photos, half the procedural scenes
   box_kind: either           # the cyclist box or the bicycle's own (a COCO detector's), half and half
   box_noise: 1.0             # detector-like jitter: scale +-15 %, shift +-10 %, aspect, clipping
   augment_p: 0.5             # the paper's foreground UV rotation, more often and ...

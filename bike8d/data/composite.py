@@ -72,10 +72,13 @@ def appearance_augment(rgba: np.ndarray, rng: np.random.Generator, p: float = 0.
 
 
 class Backgrounds:
-    """Random backgrounds: photos from `folder` (any size; random scale and crop) or procedural scenes."""
+    """Random backgrounds: photos from `folder` (any size; random scale and crop) or procedural scenes;
+    with a folder, `photo_fraction` of them are its photos and the rest procedural."""
 
-    def __init__(self, folder: str | None = None):
-        self.folder = folder
+    def __init__(self, folder: str | None = None, photo_fraction: float = 1.0):
+        if not 0.0 <= photo_fraction <= 1.0:
+            raise Bike8dError(f"train.background_photos: a fraction in [0, 1], got {photo_fraction}")
+        self.folder, self.photo_fraction = folder, photo_fraction
         self.files: list[str] = []
         if folder is not None:
             if not os.path.isdir(folder):
@@ -88,7 +91,7 @@ class Backgrounds:
 
     def sample(self, rng: np.random.Generator, width: int, height: int) -> np.ndarray:
         """One background (height, width, 3) uint8."""
-        if self.files:
+        if self.files and (self.photo_fraction >= 1.0 or rng.random() < self.photo_fraction):
             return self._photo(self.files[int(rng.integers(len(self.files)))], rng, width, height)
         return procedural_background(rng, width, height)
 

@@ -200,6 +200,7 @@ class SyntheticDataset(torch.utils.data.Dataset):
         box_kind: str = "cyclist",
         box_noise: float = 0.0,
         looks: Looks | None = None,
+        background_photos: float = 1.0,
     ):
         check_samples(samples, root, synthetic=True)
         if box_kind not in BOX_KINDS:
@@ -209,7 +210,7 @@ class SyntheticDataset(torch.utils.data.Dataset):
         self.box_kind, self.box_noise, self.looks = box_kind, box_noise, looks or Looks()
         self._context = augment and (box_noise > 0 or box_kind != "cyclist")
         self.samples, self.crop_size, self.image_size = list(samples), crop_size, image_size
-        self.backgrounds = composite.Backgrounds(backgrounds)
+        self.backgrounds = composite.Backgrounds(backgrounds, background_photos if augment else 1.0)
         self.augment, self.augment_p, self.augment_degrees = augment, augment_p, augment_degrees
         self.background_scale = background_scale
         self._cache: list | None = [self._foreground(i) for i in range(len(self.samples))] if cache else None

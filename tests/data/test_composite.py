@@ -66,3 +66,16 @@ def test_procedural_and_photo_backgrounds(tmp_path):
     with pytest.raises(Bike8dError, match="no images"):
         (tmp_path / "empty").mkdir()
         Backgrounds(str(tmp_path / "empty"))
+
+
+def test_photo_fraction_mixes_photos_and_procedural_scenes(tmp_path):
+    Image.fromarray(np.full((20, 30, 3), 77, np.uint8)).save(tmp_path / "p.png")
+    from bike8d.errors import Bike8dError
+
+    with pytest.raises(Bike8dError, match="train.background_photos"):
+        Backgrounds(str(tmp_path), photo_fraction=1.5)
+    half = Backgrounds(str(tmp_path), photo_fraction=0.5)
+    is_photo = [(half.sample(np.random.default_rng(s), 16, 16) == 77).all() for s in range(40)]
+    assert 8 < sum(is_photo) < 32  # both kinds
+    none = Backgrounds(str(tmp_path), photo_fraction=0.0)
+    assert not any((none.sample(np.random.default_rng(s), 16, 16) == 77).all() for s in range(10))
