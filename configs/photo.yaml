@@ -1,12 +1,13 @@
 # Photographs (issue "From renders to real photos", docs/training.md "Photos", results in docs/results.md):
-# configs/cpu.yaml's network, fine-tuned from the shipped model with the sim-to-real levers on:
+# configs/cpu.yaml's network, fine-tuned from a cpu.yaml run with the sim-to-real levers on (the shipped
+# model is this recipe started from the 8-epoch cpu.yaml run; `init: default` continues the shipped one):
 # detector-like boxes of either kind, real background photos, colours and a camera's look, clutter,
 # segmenter-like greyed backgrounds, and real keypoints from the dev set's training part.
 #   bike8d synth --out DATA --num 10000 --seed 11 --rider-fraction 0.3
 #   python scripts/backgrounds.py --out BACKGROUNDS      # street photos without bicycles (a cache)
 #   python scripts/real_dev.py --out DEV                  # the real dev set (its "train" part is used)
 #   OMP_NUM_THREADS=1 bike8d train --config configs/photo.yaml --data DATA --real DEV --out runs/photo \
-#       --set train.backgrounds=BACKGROUNDS
+#       --set train.init=runs/default --set train.backgrounds=BACKGROUNDS --set train.epochs=2
 # (without train.backgrounds the built-in procedural scenes are used; without --real, renders only)
 model:
   encoder: conv
@@ -45,7 +46,7 @@ loss:                        # the paper's weights
   beta_near: 0.1             # which point of a pair is nearer the camera (not in the paper)
   disabled: []
 train:
-  epochs: 4                  # fine-tuning: 4 passes over the 7,500-frame training split
+  epochs: 4                  # fine-tuning passes over the 7,500-frame training split (shipped: 2)
   batch_size: 16
   init: default              # start from the shipped model (the same network; or a checkpoint path)
   lr: 3.0e-4
