@@ -103,7 +103,7 @@ def table(args) -> str:
     if args.baseline:  # the shipped model itself: SYN_METRICS,REAL_DIR
         syn, real = args.baseline.split(",")
         real_m = json.load(open(Path(real) / "metrics.json"))
-        lines.append(cells("shipped", json.load(open(syn)), real_m, None))
+        lines.append(cells("baseline", json.load(open(syn)), real_m, None))
     for name in args.rows:
         out = Path(args.out) / name
         if not (out / "done").is_file():
