@@ -28,7 +28,7 @@ import os
 import numpy as np
 from PIL import Image, ImageDraw
 
-from bike8d.atomic import write_json_atomic
+from bike8d.atomic import atomic_path, write_json_atomic
 from bike8d.data.coco import ANNOTATIONS
 from bike8d.geometry.camera import Camera, project
 from bike8d.kinematics.keypoints import NAMES
@@ -123,9 +123,8 @@ def cached_mask(seg, rgb: np.ndarray, folder: str | None, name: str) -> np.ndarr
         if m.shape == rgb.shape[:2]:
             return m
     m = seg.mask(rgb)
-    os.makedirs(folder, exist_ok=True)
-    np.save(path + ".tmp.npy", m.astype(np.float16))
-    os.replace(path + ".tmp.npy", path)
+    with atomic_path(path, suffix=".npy") as tmp:
+        np.save(tmp, m.astype(np.float16))
     return m
 
 

@@ -29,7 +29,8 @@ from torch.utils.tensorboard import SummaryWriter
 from tqdm import tqdm
 
 from bike8d.atomic import write_json_atomic
-from bike8d.data.loader import Looks, RealDataset, SyntheticDataset, kappa_mu, load_split
+from bike8d.data.loader import RealDataset, SyntheticDataset, kappa_mu, load_split
+from bike8d.data.looks import Looks
 from bike8d.errors import Bike8dError
 from bike8d.evaluate import eval_dataset, ground_truth, predict
 from bike8d.losses import LossConfig, compute_losses, total_loss

@@ -60,6 +60,19 @@ def jitter_box(rng: np.random.Generator, box: np.ndarray, W: int, H: int, noise:
     return np.array([x0, y0, x1 - x0, y1 - y0])
 
 
+def check_box_kind(kind: str) -> None:
+    if kind not in BOX_KINDS:
+        raise Bike8dError(f"train.box_kind: one of {list(BOX_KINDS)}, got {kind!r}")
+
+
+def pick_box(sample, kind: str, rng: np.random.Generator) -> np.ndarray:
+    """The box of `kind` for a sample: its bbox, or its bbox_bicycle (where it has one) for "bicycle" and,
+    at random, half of "either" (draws from rng only then)."""
+    if sample.bbox_bicycle is not None and (kind == "bicycle" or (kind == "either" and rng.random() < 0.5)):
+        return np.asarray(sample.bbox_bicycle, np.float64)
+    return np.asarray(sample.bbox, np.float64)
+
+
 def context_box(box) -> np.ndarray:
     """The square of CONTEXT box sides around a box's centre (what the crop cache keeps)."""
     x, y, w, h = (float(v) for v in box)
@@ -203,8 +216,7 @@ class SyntheticDataset(torch.utils.data.Dataset):
         background_photos: float = 1.0,
     ):
         check_samples(samples, root, synthetic=True)
-        if box_kind not in BOX_KINDS:
-            raise Bike8dError(f"train.box_kind: one of {list(BOX_KINDS)}, got {box_kind!r}")
+        check_box_kind(box_kind)
         if not 0.0 <= box_noise <= 2.0:
             raise Bike8dError(f"train.box_noise: must be in [0, 2] (1 = detector-like), got {box_noise}")
         self.box_kind, self.box_noise, self.looks = box_kind, box_noise, looks or Looks()
@@ -251,10 +263,7 @@ class SyntheticDataset(torch.utils.data.Dataset):
 
     def _box(self, s, rng: np.random.Generator, W: int, H: int) -> np.ndarray:
         """The item's box: the kind asked for, jittered (draws from rng only when asked to)."""
-        box = np.asarray(s.bbox, np.float64)
-        if s.bbox_bicycle is not None and (self.box_kind == "bicycle" or
-                                           (self.box_kind == "either" and rng.random() < 0.5)):
-            box = np.asarray(s.bbox_bicycle, np.float64)
+        box = pick_box(s, self.box_kind, rng)
         return jitter_box(rng, box, W, H, self.box_noise) if self.box_noise > 0 else box
 
     def __getitem__(self, key) -> dict:
@@ -304,11 +313,11 @@ class SyntheticDataset(torch.utils.data.Dataset):
         crop, image = composite.alpha_blend(fg_crop, bg_crop), composite.alpha_blend(fg_full, bg_full)
         if u[1] < L.clutter:
             crop = looks.occlude(crop, rng)
-        px_crop = self.crop_size / max(float(box[2]), float(box[3]), 1.0)  # crop px per photo px
+        side = max(float(box[2]), float(box[3]))  # the box side, photo px
+        px_crop = self.crop_size / max(side, 1.0)  # crop px per photo px
         px_image = self.image_size / W
         if u[2] < L.mask_grey:
             spoil = looks.MaskSpoil.draw(rng)
-            side = max(float(box[2]), float(box[3]))
             crop = looks.grey_background(crop, spoil.mask(fg_crop[..., 3], side * px_crop))
             image = looks.grey_background(image, spoil.mask(fg_full[..., 3], side * px_image))
         if u[3] < L.photo:
@@ -323,8 +332,7 @@ class RealDataset(torch.utils.data.Dataset):
     def __init__(self, samples, root: str, crop_size: int, image_size: int, flip_p: float = 0.5,
                  box_kind: str = "cyclist"):
         check_samples(samples, root, synthetic=False)
-        if box_kind not in BOX_KINDS:
-            raise Bike8dError(f"train.box_kind: one of {list(BOX_KINDS)}, got {box_kind!r}")
+        check_box_kind(box_kind)
         self.samples, self.crop_size, self.image_size, self.flip_p = (
             list(samples),
             crop_size,
@@ -341,10 +349,7 @@ class RealDataset(torch.utils.data.Dataset):
         s = self.samples[index]
         rng = np.random.default_rng(seed)
         flip = bool(rng.random() < self.flip_p)
-        box = None  # the sample's bbox (the cyclist box where there is a rider)
-        if s.bbox_bicycle is not None and (self.box_kind == "bicycle" or
-                                           (self.box_kind == "either" and rng.random() < 0.5)):
-            box = s.bbox_bicycle
+        box = pick_box(s, self.box_kind, rng)
         item = make_item(_read(s.file_name, "RGB"), s, self.crop_size, self.image_size, flip=flip, box=box)
         item["index"] = torch.tensor(index)
         return item

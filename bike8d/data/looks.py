@@ -21,6 +21,8 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from bike8d.data.composite import alpha_blend
+
 MAX_BLUR_PX = 3.0  # blur sigma cap in an input's own pixels (a small bicycle would be smeared away)
 GREY = 128  # a greyed background's value (photos.segmenter.Segmenter.suppress)
 
@@ -140,8 +142,7 @@ def paste(under: np.ndarray, rgba: np.ndarray, rng: np.random.Generator, scale=(
     M[:, 2] += [(W - s * rgba.shape[1]) / 2 + rng.uniform(-shift, shift) * W,
                 (H - s * rgba.shape[0]) / 2 + rng.uniform(-shift / 3, shift / 3) * H]
     warped = cv2.warpAffine(rgba, M, (W, H), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT)
-    a = warped[..., 3:4].astype(np.float32) / 255.0
-    return np.clip(warped[..., :3] * a + under * (1 - a) + 0.5, 0, 255).astype(np.uint8)
+    return alpha_blend(warped, under)
 
 
 def occlude(rgb: np.ndarray, rng: np.random.Generator) -> np.ndarray:
@@ -200,12 +201,11 @@ class MaskSpoil:
         H, W = m.shape
         d = self.fill * side_px
         if d >= 1:  # holes (background not reaching the border) up to this wide are filled
-            n, labels, stats, _ = cv2.connectedComponentsWithStats(1 - m, connectivity=4)
-            for k in range(1, n):
-                x, y, w, h, _ = stats[k]
-                inner = x > 0 and y > 0 and x + w < W and y + h < H
-                if inner and max(w, h) <= d:
-                    m[labels == k] = 1
+            _, labels, stats, _ = cv2.connectedComponentsWithStats(1 - m, connectivity=4)
+            x, y, w, h = stats[:, 0], stats[:, 1], stats[:, 2], stats[:, 3]
+            fill = (x > 0) & (y > 0) & (x + w < W) & (y + h < H) & (np.maximum(w, h) <= d)
+            fill[0] = False  # label 0: the foreground itself
+            m[fill[labels]] = 1
         rng = np.random.default_rng(self.seed)
         ys, xs = np.nonzero(m)
         for value, n in ((0, self.holes), (1, self.blobs)):
