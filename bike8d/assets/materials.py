@@ -1,7 +1,10 @@
 """Surface materials of the procedural assets: a name, an sRGB colour and two PBR numbers.
 
 The renderer (bike8d.render) and the viewer shade with these; the GLB export writes them as
-glTF metallic-roughness materials. Colours are sRGB in [0, 1].
+glTF metallic-roughness materials. Colours are sRGB in [0, 1]. A material may carry a procedural
+pattern (stripes, checks or spots of a second colour, in the mesh's own frame): only the renderer
+draws it (the generator's `--appearance random`, assets.appearance); the viewer and the GLB export
+show the base colour.
 """
 
 from __future__ import annotations
@@ -9,6 +12,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 RGB = tuple[float, float, float]
+PATTERNS = ("plain", "stripes", "checker", "spots")  # Material.pattern indexes these
 
 
 @dataclass(frozen=True)
@@ -19,10 +23,19 @@ class Material:
     color: RGB  # sRGB in [0, 1]
     metallic: float = 0.0  # 0 matte .. 1 metal
     roughness: float = 0.5  # 0 mirror .. 1 diffuse
+    pattern: int = 0  # index into PATTERNS (0 plain)
+    color2: RGB = (0.0, 0.0, 0.0)  # the pattern's second colour, sRGB
+    period: float = 0.05  # the pattern's period, metres in the mesh frame
 
     def __post_init__(self):
-        if len(self.color) != 3 or not all(0.0 <= c <= 1.0 for c in self.color):
-            raise ValueError(f"Material {self.name!r}: color must be 3 values in [0, 1], got {self.color}")
+        for field in ("color", "color2"):
+            c = getattr(self, field)
+            if len(c) != 3 or not all(0.0 <= x <= 1.0 for x in c):
+                raise ValueError(f"Material {self.name!r}: {field} must be 3 values in [0, 1], got {c}")
+        if not 0 <= self.pattern < len(PATTERNS):
+            raise ValueError(f"Material {self.name!r}: pattern must index {PATTERNS}, got {self.pattern}")
+        if not self.period > 0:
+            raise ValueError(f"Material {self.name!r}: period must be > 0 m, got {self.period}")
         for field, v in (("metallic", self.metallic), ("roughness", self.roughness)):
             if not 0.0 <= v <= 1.0:
                 raise ValueError(f"Material {self.name!r}: {field} must be in [0, 1], got {v}")

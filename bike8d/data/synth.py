@@ -18,6 +18,10 @@ Cameras: `--camera spec` (default) renders every frame through the paper's camer
 distance, placement), for a fraction `--random-camera-fraction` of the frames (the others keep the
 paper's camera). Each image records its `camera {K, C, R}` (SPEC §5).
 
+Appearance: `--appearance random` redraws every material (colour, finish, procedural pattern) and the
+lights' exposure and white balance per frame (render.appearance), from a second RNG stream of (seed, i):
+poses, cameras, splits and annotations are the same as with the catalogue's look.
+
 Speed: a frame is rendered on the main thread while a writer thread encodes the previous frame's PNG
 and writes its files (zlib and the file system release the GIL), and only the pixels around the
 bicycle are rasterised (render.renderer); see benchmarks/synth_speed.py.
@@ -67,6 +71,8 @@ GOLDEN = (math.sqrt(5.0) - 1.0) / 2.0  # low-discrepancy split sequence
 PNG_COMPRESS_LEVEL = 3
 WRITE_QUEUE = 2  # frames rendered but not yet stored, at most
 CAMERAS = ("spec", "random")
+APPEARANCES = ("catalogue", "random")  # random: render.appearance, from its own RNG stream
+APPEARANCE_STREAM = 1  # frame_rng(seed, index, stream): the appearance's draws leave the frame's alone
 PRESETS = ("paper", "wild")
 # --preset wild: cyclists and bare bicycles through random cameras, a fifth through the paper's camera
 # (so the fixed-camera benchmarks stay in the training distribution).
@@ -92,6 +98,7 @@ class SynthConfig:
     preset: str | None = None  # "paper" or "wild" (PRESETS)
     camera: str = "spec"  # "spec" (the paper's camera) or "random" (data.cameras)
     random_camera_fraction: float = 1.0  # with camera "random": the fraction of frames drawn so
+    appearance: str = "catalogue"  # "catalogue" (the assets' own materials) or "random" (APPEARANCES)
     overwrite: bool = False  # replace a foreign/different output folder (bike8d files only)
     merge: bool = False  # only assemble annotations.json from the frames present
     samples: int = 4  # MSAA samples
@@ -117,7 +124,7 @@ class SynthConfig:
         cfg = cls(out=args.out, num=args.num, seed=args.seed, bikes=bikes,
                   random_bikes=args.random_bikes, size=args.size, workers=args.workers, shard=shard,
                   split_by=args.split_by, val_fraction=args.val_fraction, preset=args.preset,
-                  overwrite=args.overwrite, merge=args.merge, **{**extra, **given})
+                  appearance=getattr(args, "appearance", None) or "catalogue", overwrite=args.overwrite, merge=args.merge, **{**extra, **given})
         cfg.validate()
         return cfg
 
@@ -142,6 +149,8 @@ class SynthConfig:
             raise Bike8dError(f"--preset: one of {list(PRESETS)}, got {self.preset!r}")
         if self.camera not in CAMERAS:
             raise Bike8dError(f"--camera: one of {list(CAMERAS)}, got {self.camera!r}")
+        if self.appearance not in APPEARANCES:
+            raise Bike8dError(f"--appearance: one of {list(APPEARANCES)}, got {self.appearance!r}")
         if not 0.0 <= self.random_camera_fraction <= 1.0:
             raise Bike8dError(
                 f"--random-camera-fraction: must be in [0, 1], got {self.random_camera_fraction}")
@@ -169,6 +178,7 @@ class SynthConfig:
             "preset": self.preset,
             "preset_groups": list(plan) if plan else None,
             **(camera if self.camera != "spec" else {}),
+            **({"appearance": self.appearance} if self.appearance != "catalogue" else {}),
         }
 
 
@@ -258,8 +268,10 @@ class FramePlan:
     rng: np.random.Generator = field(repr=False)  # continues to draw poses and lighting
 
 
-def frame_rng(seed: int, index: int) -> np.random.Generator:
-    return np.random.default_rng(np.random.SeedSequence([int(seed), int(index)]))
+def frame_rng(seed: int, index: int, stream: int = 0) -> np.random.Generator:
+    """Frame `index`'s RNG; another `stream` (APPEARANCE_STREAM) draws independently of stream 0."""
+    key = [int(seed), int(index)] + ([int(stream)] if stream else [])
+    return np.random.default_rng(np.random.SeedSequence(key))
 
 
 def val_bikes(content: dict) -> frozenset[str]:
@@ -346,6 +358,13 @@ def render_frame(scene, content: dict, index: int) -> tuple[dict, dict, np.ndarr
     bicycle = load_bicycle(plan.bike)
     rider = load_rider(plan.rider) if plan.rider else None
     lighting = sample_lighting(plan.rng)
+    looks = None
+    if content.get("appearance", "catalogue") == "random":
+        from bike8d.render.appearance import RandomLooks, random_lighting
+
+        arng = frame_rng(content["seed"], index, APPEARANCE_STREAM)
+        lighting = random_lighting(lighting, arng)
+        looks = RandomLooks(arng)
     random_camera = _random_camera(plan, content)
     cam = scene.camera
     for _ in range(MAX_POSE_TRIES):
@@ -363,7 +382,7 @@ def render_frame(scene, content: dict, index: int) -> tuple[dict, dict, np.ndarr
             from bike8d.assets.rider import mount
 
             pieces = mount(rider, bicycle, pose)
-        frame = scene.render(bicycle, pose, pieces, lighting, cam)
+        frame = scene.render(bicycle, pose, pieces, lighting, cam, looks)
         if (frame.area > 0 and int((frame.keypoints[:, 2] > VIS_OUTSIDE).sum()) >= MIN_KEYPOINTS_INSIDE
                 and (not random_camera or frame.bbox_bicycle[2:].max() >= MIN_BOX_PX)):
             break

@@ -3,6 +3,7 @@
 Two passes per frame over the same GPU buffers:
 
 1. shading, multisampled (MSAA): Blinn-Phong with a Schlick Fresnel term and a sky/ground environment,
+   the albedo optionally patterned (stripes, checks, spots of a second colour in the mesh's frame),
    written as sRGB with coverage alpha (transparent background);
 2. geometry, one sample per pixel: metric depth (camera Z - C_z) and the index of the item seen,
    for keypoint visibility.
@@ -48,9 +49,11 @@ in vec3 in_pos;
 in vec3 in_normal;
 out vec3 v_world;
 out vec3 v_normal;
+out vec3 v_local;
 void main() {
     vec4 w = u_model * vec4(in_pos, 1.0);
     v_world = w.xyz;
+    v_local = in_pos;
     v_normal = mat3(u_model) * in_normal;
     gl_Position = u_viewproj * w;
 }
@@ -60,6 +63,9 @@ _SHADE = """
 #version 330
 uniform vec3 u_cam;
 uniform vec3 u_albedo;      // linear RGB
+uniform vec3 u_albedo2;     // the pattern's second colour, linear RGB
+uniform int u_pattern;      // assets.materials.PATTERNS: 0 plain, 1 stripes, 2 checker, 3 spots
+uniform float u_period;     // pattern period, metres in the mesh frame
 uniform float u_metallic;
 uniform float u_roughness;
 uniform vec3 u_key_dir;
@@ -70,8 +76,19 @@ uniform vec3 u_sky;
 uniform vec3 u_ground;
 in vec3 v_world;
 in vec3 v_normal;
+in vec3 v_local;
 out vec4 f_color;
 const vec3 UP = vec3(0.0, -1.0, 0.0);   // world Y is down
+
+float pattern(vec3 p) {                  // 1 where the second colour shows
+    vec3 q = p / u_period;
+    if (u_pattern == 1) return step(0.5, fract(dot(q, vec3(0.8, 0.5, 0.33))));
+    if (u_pattern == 2) return mod(floor(q.x) + floor(q.y) + floor(q.z), 2.0);
+    // a lattice of balls, turned off the mesh axes so that planes through them cut spots of every size
+    vec3 r = mat3(0.82, -0.41, 0.40, 0.51, 0.85, -0.13, -0.29, 0.32, 0.90) * q;
+    if (u_pattern == 3) return 1.0 - step(0.35, length(fract(r) - 0.5));
+    return 0.0;
+}
 
 vec3 light(vec3 n, vec3 v, vec3 l, vec3 c, vec3 diff, vec3 f0, float shin) {
     float ndl = max(dot(n, l), 0.0);
@@ -85,8 +102,9 @@ void main() {
     vec3 n = normalize(v_normal);
     vec3 v = normalize(u_cam - v_world);
     if (dot(n, v) < 0.0) n = -n;                  // two-sided
-    vec3 f0 = mix(vec3(0.04), u_albedo, u_metallic);
-    vec3 diff = u_albedo * (1.0 - u_metallic);
+    vec3 albedo = mix(u_albedo, u_albedo2, pattern(v_local));
+    vec3 f0 = mix(vec3(0.04), albedo, u_metallic);
+    vec3 diff = albedo * (1.0 - u_metallic);
     float shin = exp2(mix(10.0, 1.0, u_roughness));
     vec3 col = light(n, v, normalize(u_key_dir), u_key_col, diff, f0, shin)
              + light(n, v, normalize(u_fill_dir), u_fill_col, diff, f0, shin);
@@ -240,7 +258,8 @@ class DrawItem:
 
     mesh: GpuMesh
     model: np.ndarray  # (4, 4) mesh frame -> world
-    material: object  # .color (sRGB 3), .metallic, .roughness (assets.materials.Material)
+    material: object  # .color (sRGB 3), .metallic, .roughness, optional .pattern, .color2, .period
+    # (assets.materials.Material)
 
     def world_corners(self) -> np.ndarray:
         """(8, 3) the mesh's bounding box placed in the world."""
@@ -350,6 +369,11 @@ class Renderer:
             mat = it.material
             sp["u_model"].write(m)
             sp["u_albedo"].value = tuple(srgb_to_linear(mat.color))
+            pattern = int(getattr(mat, "pattern", 0))
+            sp["u_pattern"].value = pattern
+            if pattern:
+                sp["u_albedo2"].value = tuple(srgb_to_linear(mat.color2))
+                sp["u_period"].value = float(mat.period)
             sp["u_metallic"].value = float(mat.metallic)
             sp["u_roughness"].value = float(mat.roughness)
             it.mesh.vao_shade.render(moderngl.TRIANGLES)

@@ -8,7 +8,7 @@ by `assets.rider.mount`) are written into reused GPU buffers each frame.
 from __future__ import annotations
 
 from collections import OrderedDict
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -77,22 +77,25 @@ class SceneRenderer:
         return self._rider_meshes[: len(pieces)]
 
     def render(self, bicycle, pose: np.ndarray, rider_pieces: Sequence | None = None,
-               lighting: Lighting | None = None, camera: Camera | None = None) -> Frame:
+               lighting: Lighting | None = None, camera: Camera | None = None,
+               looks: Callable | None = None) -> Frame:
         """Render `bicycle` at `pose` (8,) (degrees, metres), with rider pieces (body frame) if given,
-        through `camera` (the renderer's default when None)."""
+        through `camera` (the renderer's default when None); `looks` maps each piece's material to the
+        one drawn (render.appearance.RandomLooks; the pieces' own when None)."""
         cam = camera or self.camera
+        looks = looks or (lambda material: material)
         pose = np.asarray(pose, float).reshape(8)
         g = self._gpu_bicycle(bicycle)
         slot = {id(piece): k for k, piece in enumerate(bicycle.pieces)}
         items: list[DrawItem] = [None] * len(bicycle.pieces)  # in piece order: owners index these
         for piece, T in bicycle.posed_pieces(pose):
             k = slot[id(piece)]
-            items[k] = DrawItem(g.meshes[k], np.asarray(T, float), piece.material)
+            items[k] = DrawItem(g.meshes[k], np.asarray(T, float), looks(piece.material))
         n_bike = len(items)
         if rider_pieces:
             world = body_transform(torch.as_tensor(pose)).numpy()  # (4, 4) body -> world
             gpu = self._gpu_rider(rider_pieces)
-            items += [DrawItem(m, world, p.material) for m, p in zip(gpu, rider_pieces)]
+            items += [DrawItem(m, world, looks(p.material)) for m, p in zip(gpu, rider_pieces)]
         img = self.renderer.render(items, lighting, cam)
 
         k3 = repose(np.asarray(bicycle.keypoints, float), pose)  # (11, 3) world

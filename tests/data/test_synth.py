@@ -214,3 +214,27 @@ def test_wild_preset_and_camera_options(tmp_path):
         SynthConfig(out="x", num=1, camera="random", random_camera_fraction=1.5).validate()
     with pytest.raises(Bike8dError, match="--preset paper"):
         SynthConfig(out="x", preset="paper", camera="random").validate()
+
+
+# --- random appearance (render.appearance) -----------------------------------------------------------
+def test_random_appearance_changes_pixels_not_annotations(reference, tmp_path):
+    out = tmp_path / "looks"
+    synthesize(_cfg(out, appearance="random"))
+    a, ref = _annotations(out), _annotations(reference)
+    assert a["annotations"] == ref["annotations"] and a["images"] == ref["images"]  # geometry untouched
+    for new, old in zip(_pixels(out), _pixels(reference)):
+        assert np.array_equal(new[..., 3] >= 128, old[..., 3] >= 128)  # the same silhouette
+        assert np.abs(new[..., :3].astype(int) - old[..., :3]).max() > 40  # other colours
+    assert json.load(open(out / "synth.json"))["appearance"] == "random"
+    assert "appearance" not in json.load(open(os.path.join(reference, "synth.json")))  # old folders resume
+    again = tmp_path / "again"  # deterministic per (seed, frame), whatever the shards
+    for i in (1, 0):
+        synthesize(_cfg(again, appearance="random", shard=(i, 2)))
+    assert all(np.array_equal(x, y) for x, y in zip(_pixels(again), _pixels(out)))
+
+
+def test_appearance_option(tmp_path):
+    args = build_parser().parse_args(["synth", "--out", str(tmp_path / "a"), "--num", "2", "--appearance", "random"])
+    assert SynthConfig.from_cli(args).appearance == "random"
+    with pytest.raises(Bike8dError, match="--appearance"):
+        SynthConfig(out="x", num=1, appearance="glossy").validate()
