@@ -1,15 +1,18 @@
 """Each sim-to-real lever on its own: short fine-tunes of the shipped model, scored on renders and photos.
 
     python benchmarks/photo_ablation.py --data DATA --dev DEV --backgrounds BG --out OUT \
-        [--segmenter isnet-small.onnx] [--steps 300] [--rows control,boxes,...] [--table-only]
+        [--looks-data LOOKS] [--segmenter isnet-small.onnx] [--steps 300] [--rows control,boxes,...]
+        [--init CKPT] [--table-only]
 
 DATA: `bike8d synth --out DATA --num 10000 --seed 11 --rider-fraction 0.3` (the shipped model's set, so
 its validation split is the one the model was selected on); DEV: `python scripts/real_dev.py --out DEV`;
-BG: `python scripts/backgrounds.py --out BG`. Every row fine-tunes `configs/photo.yaml`'s network from
-the shipped model for --steps steps at a constant lr 1e-4 with every lever off but its own (`control`:
+BG: `python scripts/backgrounds.py --out BG`; LOOKS (row `appearance`): DATA's frames rendered with
+`--appearance random` (`bike8d synth --out LOOKS --num 5000 --seed 11 --rider-fraction 0.3 --appearance
+random`: the same poses as DATA's first 5,000 frames). Every row fine-tunes `configs/photo.yaml`'s network from
+the shipped model (or --init) for --steps steps at a constant lr 1e-4 with every lever off but its own (`control`:
 none, to separate the lever from the extra steps), then runs `bike8d evaluate` on DATA's validation split
 and `benchmarks/real_photos.py` on DEV's held-out part (rows `control` and `mask` also with the
-segmenter). Rows already done (OUT/ROW/done) are skipped: the job is resumable. Prints the markdown
+segmenter). Row `appearance` trains on LOOKS and is scored on DATA like the others. Rows already done (OUT/ROW/done) are skipped: the job is resumable. Prints the markdown
 table (synthetic MAE and ADD, real-photo facing, front/rear, median heading, PCK@0.1, both box kinds,
 training seconds) and writes OUT/table.md.
 """
@@ -34,7 +37,7 @@ COMMON = ["train.epochs=1", "train.lr_schedule=constant", "train.lr=1e-4", "trai
           "train.progress=false", "train.checkpoint_every=1000"]
 OFF = ["train.box_kind=cyclist", "train.box_noise=0", "train.augment_p=0.25", "train.augment_degrees=30",
        "train.colour=0", "train.photo=0", "train.clutter=0", "train.mask_grey=0"]
-ROWS = {  # row -> (its --set overrides, uses --real, uses --backgrounds)
+ROWS = {  # row -> (its --set overrides, uses --real, uses --backgrounds); "appearance" trains on --looks-data
     "control": ([], False, False),
     "boxes": (["train.box_kind=either", "train.box_noise=1"], False, False),
     "bg": ([], False, True),
@@ -43,6 +46,7 @@ ROWS = {  # row -> (its --set overrides, uses --real, uses --backgrounds)
     "clutter": (["train.clutter=0.3"], False, False),
     "mask": (["train.mask_grey=0.5"], False, False),
     "real": ([], True, False),
+    "appearance": ([], False, False),
 }
 WITH_SEGMENTER = ("control", "mask")
 
@@ -64,8 +68,13 @@ def do_row(name: str, args) -> None:
     overrides = COMMON + [f"train.max_steps={args.steps}"] + OFF + sets
     if bg:
         overrides.append(f"train.backgrounds={args.backgrounds}")
+    if args.init:
+        overrides.append(f"train.init={args.init}")
+    train_data = args.looks_data if name == "appearance" else args.data
+    if train_data is None:
+        sys.exit("row appearance needs --looks-data (DATA rendered with --appearance random)")
     cmd = [sys.executable, "-m", "bike8d.cli", "train", "--config", str(ROOT / "configs" / "photo.yaml"),
-           "--data", args.data, "--out", str(out / "run")] + [a for o in overrides for a in ("--set", o)]
+           "--data", train_data, "--out", str(out / "run")] + [a for o in overrides for a in ("--set", o)]
     if real:
         cmd += ["--real", args.dev]
     t0 = time.perf_counter()
@@ -124,6 +133,9 @@ def main() -> None:
     ap.add_argument("--backgrounds", required=True)
     ap.add_argument("--out", required=True)
     ap.add_argument("--segmenter", default=None)
+    ap.add_argument("--looks-data", default=None, help="row appearance: DATA rendered with --appearance random")
+    ap.add_argument("--init", default=None,
+                    help="the model every row starts from (default: configs/photo.yaml's train.init)")
     ap.add_argument("--steps", type=int, default=300)
     ap.add_argument("--rows", default=",".join(ROWS), type=lambda s: s.split(","))
     ap.add_argument("--baseline", default=None, metavar="SYN_METRICS,REAL_DIR",

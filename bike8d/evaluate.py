@@ -177,6 +177,10 @@ def evaluate_from_cli(args) -> None:
     )
     mae = m.get("mae", {})
     print(f"n={m.get('n')} " + " ".join(f"{k}={v:.3g}" for k, v in mae.items() if isinstance(v, float)))
+    ray = m.get("translation_ray") or {}
+    if ray.get("range_m") is not None:
+        print(f"translation along the viewing ray (range) {ray['range_m']:.3g} m "
+              f"({100 * ray['range_rel']:.2f} % of the distance), across it {ray['cross_range_m']:.3g} m")
     print(f"wrote {Path(args.out) / 'predictions.json'} and {Path(args.out) / 'metrics.json'}")
 
 

@@ -44,6 +44,23 @@ def translation_error(T_est, T_gt) -> np.ndarray:
     return np.linalg.norm(np.asarray(T_est, float) - np.asarray(T_gt, float), axis=-1)
 
 
+def ray_errors(T_est, T_gt, C) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Translation error split along the viewing ray (range) and across it, metres, and the range itself.
+
+    The ray runs from the camera centre C to the true ground keypoint T_gt; (..., 3) x3 -> three (...):
+    |error . ray| (a depth error), |error - (error . ray) ray| (a bearing error), |T_gt - C|. Away from the
+    optical axis a range error moves the point sideways in the world, so world t_x and t_y mix the two.
+    """
+    T_est, T_gt, C = (np.asarray(a, float) for a in (T_est, T_gt, C))
+    ray = T_gt - C
+    dist = np.linalg.norm(ray, axis=-1)
+    ray = ray / dist[..., None]
+    err = T_est - T_gt
+    along = np.sum(err * ray, axis=-1)
+    across = np.linalg.norm(err - along[..., None] * ray, axis=-1)
+    return np.abs(along), across, dist
+
+
 def add_error(k_est, k_gt) -> np.ndarray:
     """ADD: mean over the keypoints of |k_est - k_gt|, metres, world frame. (..., 11, 3) x2 -> (...)."""
     return np.linalg.norm(np.asarray(k_est, float) - np.asarray(k_gt, float), axis=-1).mean(-1)

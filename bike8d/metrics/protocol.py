@@ -36,6 +36,7 @@ from bike8d.metrics.pose_error import (
     keypoint_errors_2d,
     pedal_error_sym_deg,
     project_keypoints,
+    ray_errors,
     rotation_error_deg,
     translation_error,
 )
@@ -191,6 +192,7 @@ def _metrics_3d(G: list[GtSample], P: list[Prediction], n_missing: int, records:
     Tg, Te = pg[:, list(TRANSLATION)], pe[:, list(TRANSLATION)]  # (N, 3)
     r_err = rotation_error_deg(Re, Rg) if len(G) else np.zeros(0)  # (N,) degrees
     t_err = translation_error(Te, Tg)  # (N,) metres
+    rng_err, cross_err, dist = ray_errors(Te, Tg, np.array([s.C for s in G]).reshape(-1, 3))  # (N,) x3
     kg = np.array([s.keypoints_3d for s in G]).reshape(-1, 11, 3)
     ke = np.array([p.keypoints_3d for p in P]).reshape(-1, 11, 3)
     add = add_error(ke, kg)  # (N,) metres
@@ -209,7 +211,8 @@ def _metrics_3d(G: list[GtSample], P: list[Prediction], n_missing: int, records:
         r.update({"gt_" + k: float(pg[i, j]) for j, k in enumerate(PARAMS)})
         r.update({"err_theta_p_sym": float(sym[i]), "rot_err_deg": float(r_err[i]),
                   "trans_err_m": float(t_err[i]), "add_m": float(add[i]), "iou3d": float(iou[i]),
-                  "iou3d_kpbox": float(kp_iou[i])})
+                  "iou3d_kpbox": float(kp_iou[i]), "range_err_m": float(rng_err[i]),
+                  "cross_range_err_m": float(cross_err[i])})
     return {
         "mae": {k: mean_or_none(np.abs(err[:, j])) for j, k in enumerate(PARAMS)},
         "mae_sym": {"theta_p": mean_or_none(sym)},
@@ -219,6 +222,8 @@ def _metrics_3d(G: list[GtSample], P: list[Prediction], n_missing: int, records:
         "ar3d_kpbox": ar_kp.percent(),
         "kpbox_iou_mean": mean_or_none(kp_iou),
         "iou3d_mean": mean_or_none(iou),
+        "translation_ray": {"range_m": mean_or_none(rng_err), "cross_range_m": mean_or_none(cross_err),
+                            "range_rel": mean_or_none(rng_err / dist) if len(G) else None},
     }
 
 

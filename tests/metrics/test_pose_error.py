@@ -12,6 +12,7 @@ from bike8d.metrics.pose_error import (
     heading_errors_deg,
     pedal_error_sym_deg,
     project_keypoints,
+    ray_errors,
     rotation_error_deg,
     translation_error,
 )
@@ -37,6 +38,19 @@ def test_rotation_and_translation_errors_bop():
     assert float(rotation_error_deg(dR @ R, R)) == pytest.approx(25.0, abs=1e-6)
     assert float(rotation_error_deg(R, R)) == pytest.approx(0.0, abs=1e-5)
     assert float(translation_error([0.07, 0, 0], [0, 0, 0])) == pytest.approx(0.07)
+
+
+def test_ray_errors_split_range_and_bearing():
+    C = np.array([0.0, -0.75, -12.0])
+    T = np.array([[0.0, -0.75, 0.0], [9.0, -0.75, 0.0]])  # on the axis; 36.87 deg off it, 15 m away
+    along, across, dist = ray_errors(T + [[0.0, 0.3, 0.5], [0.6, 0.0, 0.8]], T, [C, C])
+    np.testing.assert_allclose(dist, [12.0, 15.0])
+    np.testing.assert_allclose(along, [0.5, 1.0])  # (0.6, 0, 0.8) is the second ray's own direction
+    np.testing.assert_allclose(across, [0.3, 0.0], atol=1e-12)
+    # across the ray only: a sideways step on the axis, or one perpendicular to the off-axis ray
+    a, c, _ = ray_errors(T + [[0.2, 0.0, 0.0], [-0.8, 0.0, 0.6]], T, [C, C])
+    np.testing.assert_allclose(a, [0.0, 0.0], atol=1e-12)
+    np.testing.assert_allclose(c, [0.2, 1.0])
 
 
 def test_add_is_mean_keypoint_distance():
