@@ -7,14 +7,15 @@
 DATA: `bike8d synth --out DATA --num 10000 --seed 11 --rider-fraction 0.3` (the shipped model's set, so
 its validation split is the one the model was selected on); DEV: `python scripts/real_dev.py --out DEV`;
 BG: `python scripts/backgrounds.py --out BG`; LOOKS (row `appearance`): DATA's frames rendered with
-`--appearance random` (`bike8d synth --out LOOKS --num 5000 --seed 11 --rider-fraction 0.3 --appearance
-random`: the same poses as DATA's first 5,000 frames). Every row fine-tunes `configs/photo.yaml`'s network from
-the shipped model (or --init) for --steps steps at a constant lr 1e-4 with every lever off but its own (`control`:
-none, to separate the lever from the extra steps), then runs `bike8d evaluate` on DATA's validation split
-and `benchmarks/real_photos.py` on DEV's held-out part (rows `control` and `mask` also with the
-segmenter). Row `appearance` trains on LOOKS and is scored on DATA like the others. Rows already done (OUT/ROW/done) are skipped: the job is resumable. Prints the markdown
-table (synthetic MAE and ADD, real-photo facing, front/rear, median heading, PCK@0.1, both box kinds,
-training seconds) and writes OUT/table.md.
+random appearance (`bike8d synth --out LOOKS --num 5000 --seed 11 --rider-fraction 0.3 --appearance
+random`: the poses, cameras and splits of DATA's first 5,000 frames). Every row fine-tunes
+`configs/photo.yaml`'s network from the shipped model (or --init) for --steps steps at a constant lr 1e-4
+with every lever off but its own (`control`: none, to separate the lever from the extra steps), then
+runs `bike8d evaluate` on DATA's validation split and `benchmarks/real_photos.py` on DEV's held-out part
+(rows `control` and `mask` also with the segmenter). Row `appearance` trains on LOOKS and is scored on
+DATA like the others. Rows already done (OUT/ROW/done) are skipped: the job is resumable. Prints the
+markdown table (synthetic MAE and ADD, real-photo facing, front/rear, median heading, PCK@0.1, both box
+kinds, training seconds) and writes OUT/table.md.
 """
 
 from __future__ import annotations
@@ -133,7 +134,8 @@ def main() -> None:
     ap.add_argument("--backgrounds", required=True)
     ap.add_argument("--out", required=True)
     ap.add_argument("--segmenter", default=None)
-    ap.add_argument("--looks-data", default=None, help="row appearance: DATA rendered with --appearance random")
+    ap.add_argument("--looks-data", default=None,
+                    help="row appearance: DATA rendered with --appearance random")
     ap.add_argument("--init", default=None,
                     help="the model every row starts from (default: configs/photo.yaml's train.init)")
     ap.add_argument("--steps", type=int, default=300)

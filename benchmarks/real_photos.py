@@ -114,10 +114,12 @@ def tile(rgb, pred, cam: Camera, ann) -> Image.Image:
 
 
 def cached_mask(seg, rgb: np.ndarray, folder: str | None, name: str) -> np.ndarray:
-    """The segmenter's mask of a photo, read from / written to folder/<name>.npy when a folder is given."""
+    """The segmenter's mask of a photo, read from / written to folder/<model>/<name>.npy when a folder is
+    given (one subfolder a segmenter model, e.g. isnet-small and isnet-small-512)."""
     if folder is None:
         return seg.mask(rgb)
-    path = os.path.join(folder, os.path.splitext(name)[0] + ".npy")
+    model = os.path.splitext(os.path.basename(seg.path))[0]
+    path = os.path.join(folder, model, os.path.splitext(name)[0] + ".npy")
     if os.path.isfile(path):
         m = np.load(path).astype(np.float32)
         if m.shape == rgb.shape[:2]:
@@ -137,7 +139,7 @@ def main() -> None:
                     help="horizontal field of view (deg) of photos without EXIF (default: SPEC camera's)")
     ap.add_argument("--segmenter", default=None, help="grey the background with this IS-Net ONNX first")
     ap.add_argument("--masks", default=None,
-                    help="folder caching the segmenter's masks (one .npy a photo, keyed by its name)")
+                    help="folder caching the segmenter's masks (one .npy a photo, keyed by model and photo)")
     ap.add_argument("--split", default="val", choices=["val", "train", "all"],
                     help="the dev set's part: val (held out from training, default), train, or all")
     ap.add_argument("--committed-only", action="store_true",

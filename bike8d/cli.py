@@ -181,7 +181,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="with --camera random: the fraction of frames drawn so, the rest spec (default 1)")
     s.add_argument("--appearance", choices=["catalogue", "random"], default="catalogue",
                    help="catalogue: the assets' own materials (default); random: every material and the "
-                        "lights' exposure and white balance redrawn per frame, geometry unchanged (docs/data.md)")
+                        "lights' exposure and white balance redrawn per frame, geometry unchanged "
+                        "(docs/data.md)")
     s.add_argument("--workers", type=int, default=1, help="rendering processes")
     s.add_argument("--shard", default=None, help="I/N: render only shard I of N (merge later)")
     s.add_argument("--split-by", choices=["random", "bike"], default="random")

@@ -234,7 +234,8 @@ def test_random_appearance_changes_pixels_not_annotations(reference, tmp_path):
 
 
 def test_appearance_option(tmp_path):
-    args = build_parser().parse_args(["synth", "--out", str(tmp_path / "a"), "--num", "2", "--appearance", "random"])
+    argv = ["synth", "--out", str(tmp_path / "a"), "--num", "2", "--appearance", "random"]
+    args = build_parser().parse_args(argv)
     assert SynthConfig.from_cli(args).appearance == "random"
     with pytest.raises(Bike8dError, match="--appearance"):
         SynthConfig(out="x", num=1, appearance="glossy").validate()

@@ -71,3 +71,49 @@ def test_predict_with_a_segmenter(tmp_path):
     assert main(args) == 0
     without = json.loads((out / "predictions.json").read_text())[0]
     assert with_seg["keypoints_2d"] != without["keypoints_2d"]  # the network saw another image
+
+
+def _fixed_size_model(path, side):
+    """IS-Net's pattern: features max-pooled, then resized back to a size fixed at export (an initializer)."""
+    from onnx import TensorProto, helper, numpy_helper
+
+    sizes = numpy_helper.from_array(np.array([1, 3, side, side], np.int64), "sizes")
+    nodes = [helper.make_node("MaxPool", ["input"], ["low"], kernel_shape=[4, 4], strides=[4, 4]),
+             helper.make_node("Resize", ["low", "", "", "sizes"], ["up"], mode="linear"),
+             helper.make_node("Slice", ["up", "c0", "c1", "c_axis"], ["output"])]
+    consts = [numpy_helper.from_array(np.array([v], np.int64), n)
+              for n, v in (("c0", 1), ("c1", 2), ("c_axis", 1))]
+    graph = helper.make_graph(
+        nodes, "fixed", [helper.make_tensor_value_info("input", TensorProto.FLOAT, [1, 3, side, side])],
+        [helper.make_tensor_value_info("output", TensorProto.FLOAT, [1, 1, side, side]),
+         helper.make_tensor_value_info("low", TensorProto.FLOAT, [1, 3, side // 4, side // 4])],
+        initializer=[sizes, *consts])
+    import onnx
+
+    onnx.save(helper.make_model(graph, opset_imports=[helper.make_opsetid("", 17)]), str(path))
+
+
+def test_resize_model_rewrites_fixed_resize_sizes(tmp_path):
+    import onnxruntime as ort
+
+    pytest.importorskip("onnx")
+    from bike8d.photos.segmenter import Segmenter, resize_model
+
+    src = tmp_path / "fixed.onnx"
+    _fixed_size_model(src, 128)
+    x = np.random.default_rng(0).normal(size=(1, 3, 128, 128)).astype(np.float32)
+    small = x[:, :, ::2, ::2].copy()  # (1, 3, 64, 64)
+    with pytest.raises(ort.capi.onnxruntime_pybind11_state.InvalidArgument):  # the original: its side only
+        ort.InferenceSession(str(src)).run(None, {"input": small})
+    dst = tmp_path / "fixed-64.onnx"
+    resize_model(src, dst, 64)
+    out, low = ort.InferenceSession(str(dst)).run(None, {"input": small})
+    assert out.shape == (1, 1, 64, 64) and low.shape == (1, 3, 16, 16)
+    low_ref = torch.nn.functional.max_pool2d(torch.from_numpy(small), 4)
+    ref = torch.nn.functional.interpolate(low_ref, size=(64, 64), mode="bilinear")[:, 1:2].numpy()
+    np.testing.assert_allclose(low, low_ref.numpy(), atol=1e-6)
+    np.testing.assert_allclose(out, ref, atol=1e-5)
+    assert Segmenter(dst).size == 64
+    with pytest.raises(Bike8dError, match="multiple of 64"):
+        resize_model(src, tmp_path / "bad.onnx", 100)
+    assert not (tmp_path / "bad.onnx").exists()

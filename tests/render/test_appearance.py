@@ -1,4 +1,5 @@
-"""Random appearance: materials redrawn within their kind, patterns drawn by the renderer, lights re-exposed."""
+"""Random appearance: materials redrawn within their kind, patterns drawn by the renderer, lights
+re-exposed."""
 
 import numpy as np
 import pytest
@@ -6,8 +7,13 @@ import trimesh
 
 from bike8d.assets.materials import CHROME, PATTERNS, TYRE_BLACK, Material
 from bike8d.geometry.camera import Camera
-from bike8d.render.appearance import (EXPOSURE_STOPS, WHITE_BALANCE, RandomLooks, random_lighting,
-                                      random_material)
+from bike8d.render.appearance import (
+    EXPOSURE_STOPS,
+    WHITE_BALANCE,
+    RandomLooks,
+    random_lighting,
+    random_material,
+)
 from bike8d.render.lighting import Lighting
 from bike8d.render.renderer import DrawItem, Renderer
 
@@ -57,8 +63,8 @@ def test_lighting_exposure_and_white_balance():
 def test_renderer_draws_patterns_of_two_colours(pattern):
     r = Renderer(Camera.default(96), samples=1)
     cam = r.camera
-    quad = trimesh.Trimesh([[-1.5, -2.25, 0], [1.5, -2.25, 0], [1.5, 0.75, 0], [-1.5, 0.75, 0]],  # 3 m, ~37 px
-                           [[0, 1, 2], [0, 2, 3]], process=False)
+    corners = [[-1.5, -2.25, 0], [1.5, -2.25, 0], [1.5, 0.75, 0], [-1.5, 0.75, 0]]  # 3 m: ~37 px
+    quad = trimesh.Trimesh(corners, [[0, 1, 2], [0, 2, 3]], process=False)
     m = r.upload(quad)
     red, blue = (0.9, 0.05, 0.05), (0.05, 0.05, 0.9)
     plain = r.render([DrawItem(m, np.eye(4), Material("paint", red))], camera=cam)
