@@ -393,16 +393,17 @@ def measure_segmenter(args, rows: list[dict], notes: list[str]) -> None:
     ONNX Runtime at --threads; the median of a few calls (it takes seconds)."""
     from bike8d.photos.segmenter import Segmenter
 
-    seg = Segmenter(args.segmenter, threads=args.threads)
     rgb = np.random.default_rng(0).integers(0, 256, (480, 640, 3), dtype=np.uint8)
-    seg.suppress(rgb)  # warm-up
-    times = []
-    for _ in range(max(2, args.paper_frames)):
-        t0 = time.perf_counter()
-        seg.suppress(rgb)
-        times.append(1000 * (time.perf_counter() - t0))
-    rows.append(row(f"segmenter {os.path.basename(args.segmenter)} ({seg.size} px input), a photo", 1, None,
-                    None, float(np.median(times))))
+    for path in args.segmenter:  # e.g. isnet-small.onnx and isnet-small-512.onnx, side by side
+        seg = Segmenter(path, threads=args.threads)
+        seg.suppress(rgb)  # warm-up
+        times = []
+        for _ in range(max(2, args.paper_frames)):
+            t0 = time.perf_counter()
+            seg.suppress(rgb)
+            times.append(1000 * (time.perf_counter() - t0))
+        rows.append(row(f"segmenter {os.path.basename(path)} ({seg.size} px input), a photo", 1, None,
+                        None, float(np.median(times))))
     notes.append("segmenter: per photo, not per box: one mask serves every bicycle in it")
 
 
@@ -492,8 +493,8 @@ def main() -> None:
     ap.add_argument("--no-onnx", action="store_true", help="skip ONNX Runtime")
     ap.add_argument("--no-paper-onnx", action="store_true", help="skip ONNX Runtime for the paper network")
     ap.add_argument("--out", default=None, help="also write the numbers to this JSON file")
-    ap.add_argument("--segmenter", default=None, metavar="ONNX",
-                    help="also time the optional IS-Net segmenter (scripts/get_segmenter.py) on a photo")
+    ap.add_argument("--segmenter", default=None, metavar="ONNX", nargs="+",
+                    help="also time these IS-Net segmenters (scripts/get_segmenter.py) on a photo")
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
     rows: list[dict] = []
