@@ -42,6 +42,24 @@ def test_translation_shift_of_7cm_fails_5cm_and_passes_10cm(gt):
     assert m["recall"]["10deg10cm"] == 100.0
 
 
+def test_translation_split_along_and_across_the_viewing_ray(gt):
+    from bike8d.geometry import DEFAULT_C
+
+    preds = perfect_predictions(gt)
+    dists = []
+    for p, a in zip(preds, gt["annotations"]):
+        T = np.array([a["pose8d"][k] for k in ("t_x", "t_y", "t_z")])
+        ray = T - DEFAULT_C
+        dists.append(np.linalg.norm(ray))
+        step = 0.3 * ray / dists[-1]  # 30 cm further along the ray: a pure range error
+        for k, d in zip(("t_x", "t_y", "t_z"), step):
+            p["pose8d"][k] += float(d)
+    ray = compute_metrics(gt, preds)["translation_ray"]
+    assert ray["range_m"] == pytest.approx(0.3) and ray["cross_range_m"] == pytest.approx(0.0, abs=1e-9)
+    assert ray["range_rel"] == pytest.approx(np.mean(0.3 / np.array(dists)))
+    assert compute_metrics(gt, perfect_predictions(gt))["translation_ray"]["range_m"] == pytest.approx(0.0)
+
+
 def test_pedal_error_of_180_degrees(gt):
     preds = perfect_predictions(gt)
     for p in preds:
