@@ -3,6 +3,10 @@
 #   bike8d synth --out DATA --preset wild --num 10000 --seed 21
 #   OMP_NUM_THREADS=1 bike8d train --config configs/wild.yaml --data DATA --out runs/wild
 # (OMP_NUM_THREADS=2 only when nothing else runs: two threads on a busy core slow every step.)
+# Stage 2 (the numbers of docs/results.md, "Stage 2"): fine-tuned on half paper-camera frames,
+#   bike8d synth --out MIX --camera random --random-camera-fraction 0.5 --rider-fraction 0.4 --num 10000 --seed 23
+#   OMP_NUM_THREADS=1 bike8d train --config configs/wild.yaml --data MIX --out runs/wild2 \
+#       --set train.init=runs/wild --set train.epochs=6 --set train.lr=5e-4 --set train.warmup_steps=100
 model:
   encoder: conv
   crop_size: 192             # I_b side, px (paper 512)
