@@ -1,16 +1,16 @@
 """Translation errors through random cameras, in the world and along / across the viewing ray.
 
-    python benchmarks/camera_translation.py --paper DATA EVAL_DIR --random RANDVAL EVAL_DIR \
-        [--split-paper val]
+    python benchmarks/camera_translation.py --paper EVAL_DIR --random RANDVAL EVAL_DIR
 
-EVAL_DIR: a `bike8d evaluate` output (its predictions.json) on that set; DATA the paper-camera set,
-RANDVAL the random-camera one (docs/results.md, "Any camera"). Prints, for both sets, the world MAE of
-t_x, t_y, t_z, the mean error along the viewing ray (range, also relative to the distance) and across
-it, and a **paper-equivalent** row: the world MAEs on the random-camera set of a model exactly as good,
-relative to the distance, as this one is on the paper camera (each random-camera sample given the
-paper set's mean relative range and cross-range errors, random sign and direction, 50 draws each).
-Off the optical axis a range error moves the point sideways and up or down in the world, so even that
-model's world t_x and t_y errors on random cameras are several times its paper-camera ones.
+EVAL_DIR: a `bike8d evaluate` output on a set (its metrics.json: world MAE and `translation_ray`); the
+first on the paper-camera set, the second on RANDVAL, the random-camera set (docs/results.md, "Any
+camera"). Prints, for both, the world MAE of t_x, t_y, t_z, the mean error along the viewing ray
+(range, also relative to the distance) and across it, and a **paper-equivalent** row: the world MAEs
+on RANDVAL of a model exactly as good, relative to the distance, as this one is on the paper camera
+(each random-camera sample given the paper set's mean relative range and cross-range errors, random
+sign and direction, 50 draws each). Off the optical axis a range error moves the point sideways and
+up or down in the world, so even that model's world t_x and t_y errors on random cameras are several
+times its paper-camera ones.
 """
 
 from __future__ import annotations
@@ -22,28 +22,26 @@ from pathlib import Path
 import numpy as np
 
 from bike8d.data.coco import load_dataset
-from bike8d.metrics.pose_error import ray_errors
+from bike8d.kinematics.pose import TRANSLATION
 
 DRAWS = 50
 
 
-def truth_and_predictions(data: str, eval_dir: str, split: str | None) -> tuple[np.ndarray, ...]:
-    """(T_gt (N, 3), T_est (N, 3), C (N, 3)) of the samples with a prediction."""
-    preds = {p["image_id"]: p for p in json.load(open(Path(eval_dir) / "predictions.json"))}
-    rows = []
-    for s in load_dataset(data, require_3d=True).samples:
-        p = preds.get(s.image_id)
-        if p is None or (split and s.split != split):
-            continue
-        rows.append((s.pose8d[5:8], [p["pose8d"][k] for k in ("t_x", "t_y", "t_z")], s.C))
-    return tuple(np.array(c, float) for c in zip(*rows))
+def truth(data: str) -> tuple[np.ndarray, np.ndarray]:
+    """(T_gt (N, 3), camera centres C (N, 3)) of every sample of a set."""
+    samples = load_dataset(data, require_3d=True).samples
+    return (np.array([np.asarray(s.pose8d)[list(TRANSLATION)] for s in samples], float),
+            np.array([s.C for s in samples], float))
 
 
-def summary(Tg: np.ndarray, Te: np.ndarray, C: np.ndarray) -> dict:
-    along, across, dist = ray_errors(Te, Tg, C)
-    mae = np.abs(Te - Tg).mean(0)
-    return {"n": len(Tg), "t_x": mae[0], "t_y": mae[1], "t_z": mae[2], "range": along.mean(),
-            "range_rel": (along / dist).mean(), "cross": across.mean(), "cross_rel": (across / dist).mean()}
+def summary(eval_dir: str) -> dict:
+    """World MAE and the translation_ray errors of a `bike8d evaluate` output."""
+    m = json.load(open(Path(eval_dir) / "metrics.json"))
+    ray = m.get("translation_ray")
+    if not ray or ray.get("cross_range_rel") is None:
+        raise SystemExit(f"{eval_dir}/metrics.json: no translation_ray (re-run bike8d evaluate)")
+    return {"n": m["n"], **{k: m["mae"][k] for k in ("t_x", "t_y", "t_z")}, "range": ray["range_m"],
+            "range_rel": ray["range_rel"], "cross": ray["cross_range_m"], "cross_rel": ray["cross_range_rel"]}
 
 
 def paper_equivalent(Tg: np.ndarray, C: np.ndarray, range_rel: float, cross_rel: float,
@@ -66,13 +64,14 @@ def paper_equivalent(Tg: np.ndarray, C: np.ndarray, range_rel: float, cross_rel:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--paper", nargs=2, required=True, metavar=("DATA", "EVAL_DIR"))
+    ap.add_argument("--paper", required=True, metavar="EVAL_DIR")
     ap.add_argument("--random", nargs=2, required=True, metavar=("RANDVAL", "EVAL_DIR"))
-    ap.add_argument("--split-paper", default="val")
     args = ap.parse_args()
-    paper = summary(*truth_and_predictions(*args.paper, args.split_paper))
-    Tg, Te, C = truth_and_predictions(*args.random, None)
-    rand = summary(Tg, Te, C)
+    paper, rand = summary(args.paper), summary(args.random[1])
+    Tg, C = truth(args.random[0])
+    if len(Tg) != rand["n"]:
+        raise SystemExit(f"{args.random[1]} evaluated {rand['n']} samples, {args.random[0]} has {len(Tg)}: "
+                         "evaluate it with --split all")
     eq = paper_equivalent(Tg, C, paper["range_rel"], paper["cross_rel"])
     print("| set | n | t_x | t_y | t_z | range | range / distance | across the ray |")
     print("|---|---|---|---|---|---|---|---|")

@@ -3,7 +3,7 @@
 The renderer (bike8d.render) and the viewer shade with these; the GLB export writes them as
 glTF metallic-roughness materials. Colours are sRGB in [0, 1]. A material may carry a procedural
 pattern (stripes, checks or spots of a second colour, in the mesh's own frame): only the renderer
-draws it (the generator's `--appearance random`, assets.appearance); the viewer and the GLB export
+draws it (the generator's `--appearance random`, render.appearance); the viewer and the GLB export
 show the base colour.
 """
 

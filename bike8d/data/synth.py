@@ -124,7 +124,7 @@ class SynthConfig:
         cfg = cls(out=args.out, num=args.num, seed=args.seed, bikes=bikes,
                   random_bikes=args.random_bikes, size=args.size, workers=args.workers, shard=shard,
                   split_by=args.split_by, val_fraction=args.val_fraction, preset=args.preset,
-                  appearance=getattr(args, "appearance", None) or "catalogue", overwrite=args.overwrite,
+                  appearance=args.appearance, overwrite=args.overwrite,
                   merge=args.merge, **{**extra, **given})
         cfg.validate()
         return cfg

@@ -223,7 +223,8 @@ def _metrics_3d(G: list[GtSample], P: list[Prediction], n_missing: int, records:
         "kpbox_iou_mean": mean_or_none(kp_iou),
         "iou3d_mean": mean_or_none(iou),
         "translation_ray": {"range_m": mean_or_none(rng_err), "cross_range_m": mean_or_none(cross_err),
-                            "range_rel": mean_or_none(rng_err / dist) if len(G) else None},
+                            "range_rel": mean_or_none(rng_err / dist),
+                            "cross_range_rel": mean_or_none(cross_err / dist)},
     }
 
 

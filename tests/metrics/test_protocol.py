@@ -57,6 +57,7 @@ def test_translation_split_along_and_across_the_viewing_ray(gt):
     ray = compute_metrics(gt, preds)["translation_ray"]
     assert ray["range_m"] == pytest.approx(0.3) and ray["cross_range_m"] == pytest.approx(0.0, abs=1e-9)
     assert ray["range_rel"] == pytest.approx(np.mean(0.3 / np.array(dists)))
+    assert ray["cross_range_rel"] == pytest.approx(0.0, abs=1e-9)
     assert compute_metrics(gt, perfect_predictions(gt))["translation_ray"]["range_m"] == pytest.approx(0.0)
 
 
