@@ -13,6 +13,7 @@
 
 from __future__ import annotations
 
+import copy
 import json
 import logging
 import math
@@ -78,8 +79,12 @@ class TrainConfig:
     photo: float = 0.0  # probability of a camera's look on an item (exposure, blur, noise, JPEG, ...)
     clutter: float = 0.0  # probability of distractors behind and occluders in front of the bicycle
     mask_grey: float = 0.0  # probability of the background greyed by a segmenter-like mask (--segmenter)
+    frozen_samples: int = 0  # with a frozen crop encoder (model.encoder isnet): draw this many synthetic
+    # items once and encode their crops once (OUT/encoded), then train over them; 0: every step anew
+    frozen_real_passes: int = 10  # ... and the real set drawn this many times (flips, box kinds)
     init: str | None = None  # start from this checkpoint's weights: file, run folder or "default" (the
-    # shipped model); fine-tuning. The network config must be the checkpoint's
+    # shipped model); fine-tuning. The network config must be the checkpoint's, or differ only in the
+    # crop encoder (ENCODER_KEYS): then every tensor of the same name and shape is loaded
     checkpoint_every: int = 200  # steps between last.safetensors writes (also at every epoch end)
     val_every: int = 1  # epochs between validations (loss terms, SPEC §7 metrics)
     val_max: int = 0  # samples used by intermediate validations (0: all); the final one uses all
@@ -181,7 +186,8 @@ def _unwrap(model) -> Bike8dNet:
 
 
 def _to(batch: dict, device, channels_last: bool) -> dict:
-    out = {k: v.to(device, non_blocking=True) for k, v in batch.items()}
+    out = {k: [x.to(device) for x in v] if isinstance(v, list) else v.to(device, non_blocking=True)
+           for k, v in batch.items()}
     if channels_last:
         for k in ("crop", "image"):
             out[k] = out[k].contiguous(memory_format=torch.channels_last)
@@ -191,7 +197,7 @@ def _to(batch: dict, device, channels_last: bool) -> dict:
 def synthetic_step(model, optimizer, batch: dict, cfg: Config) -> dict[str, torch.Tensor]:
     net = _unwrap(model)
     model.train()
-    out = model(batch["crop"], batch["image"], batch["box_info"], camera=batch)
+    out = model(batch["crop"], batch["image"], batch["box_info"], camera=batch, feats_k=batch.get("feats_k"))
     terms = compute_losses(
         out, batch, cfg.loss, net.kappa_mu, net.cfg.delta_scale_m, pairs=net.cfg.keypoint_pairs
     )
@@ -208,7 +214,8 @@ def real_step(model, optimizer, batch: dict, cfg: Config) -> dict[str, torch.Ten
     """beta5 L_2DK + beta7 L_aux on a real batch, updating only the REAL_GROUPS modules."""
     net = _unwrap(model)
     set_real_mode(net)
-    out = model(batch["crop"], batch["image"], batch["box_info"], real=True, camera=batch)
+    out = model(batch["crop"], batch["image"], batch["box_info"], real=True, camera=batch,
+                feats_k=batch.get("feats_k"))
     terms = compute_losses(out, batch, cfg.loss, real=True, pairs=net.cfg.keypoint_pairs)
     if not terms:
         return {}
@@ -245,9 +252,12 @@ def _validate(net, val_ds, cfg: Config, device, gt: dict, limit: int = 0) -> tup
     from bike8d.metrics import compute_metrics
 
     ds = val_ds
-    if limit and limit < len(val_ds):
-        ds = torch.utils.data.Subset(val_ds, range(limit))
+    if limit and limit < len(val_ds):  # the first `limit` samples, scored against their own truth
+        ds = copy.copy(val_ds)
         ds.samples = val_ds.samples[:limit]
+        ids = {s.image_id for s in ds.samples}
+        gt = {**gt, "images": [im for im in gt["images"] if im["id"] in ids],
+              "annotations": [a for a in gt["annotations"] if a["image_id"] in ids]}
     preds, terms = predict(
         net,
         ds,
@@ -271,16 +281,83 @@ def _scalars(metrics: dict, prefix: str = "val") -> dict[str, float]:
     return out
 
 
+ENCODER_KEYS = ("encoder", "encoder_t", "isnet_model", "sam_checkpoint", "sam_image_size", "share_encoder")
+# the fields train.init lets differ between the checkpoint and the network (init_weights)
+
+
 def init_weights(net: Bike8dNet, mc: NetworkConfig, path: str) -> None:
     """Load a checkpoint's weights into a fresh network of the same model config (train.init; "default":
-    the model shipped in the package)."""
+    the model shipped in the package). A config that differs only in ENCODER_KEYS (another crop encoder)
+    loads every tensor whose name and shape match, and says how many did not; a weight that reads more
+    input channels than the checkpoint's (conv -> conv+isnet: maps added after its own) gets the
+    checkpoint's for those and zeros for the new ones, so the network starts as the checkpoint's."""
     tensors, meta = read_checkpoint(default_weights() if path == "default" else path)
     saved = config_from_dict(meta["config"], f"train.init {path}").model
     diff = [k for k, v in to_dict(mc).items() if to_dict(saved).get(k) != v]
-    if diff:
+    if [k for k in diff if k not in ENCODER_KEYS]:
         raise Bike8dError(f"train.init {path}: its model config differs in {', '.join(diff)}")
-    load_weights(net, tensors, meta["path"])
-    log.info("initialised from %s", meta["path"])
+    if not diff:
+        load_weights(net, tensors, meta["path"])
+        log.info("initialised from %s", meta["path"])
+        return
+    own = net.state_dict()
+    sd = {k[len("model."):]: v for k, v in tensors.items() if k.startswith("model.")}
+    same = {k: v for k, v in sd.items() if k in own and own[k].shape == v.shape}
+    for k, v in sd.items():  # more input channels (maps added after the old ones): the old function
+        w = own.get(k)
+        if (w is not None and k not in same and w.dim() == v.dim() >= 2 and w.shape[0] == v.shape[0]
+                and w.shape[2:] == v.shape[2:] and w.shape[1] > v.shape[1]):
+            same[k] = torch.cat([v, v.new_zeros(w.shape[0], w.shape[1] - v.shape[1], *w.shape[2:])], 1)
+    net.load_state_dict(same, strict=False)
+    fresh = [k for k in own if k not in same and not k.startswith(net.frozen_prefixes())]
+    log.info("initialised %d of %d tensors from %s (encoder changed: %s); %d new: %s",
+             len(same), len(own), meta["path"], ", ".join(diff), len(fresh), ", ".join(fresh[:6]))
+
+
+ITEM_KEYS = ("backgrounds", "background_photos", "augment_p", "augment_degrees", "background_scale",
+             "background_bank", "box_kind", "box_noise", "flip_p", "colour", "photo", "clutter", "mask_grey")
+# the train fields an item depends on: encoded items (train.frozen_samples) are kept only for the same
+
+
+class EncodedSamples(torch.utils.data.Dataset):
+    """`n` items of `ds` drawn once (item j: ds[(j mod len(ds), seed of j)]) with their crops encoded by
+    a frozen encoder (`feats_k`, float16 at rest), so that it runs once an item and not once a step
+    (train.frozen_samples). Kept as shards in `folder`, written atomically: a resumed run reads them."""
+
+    SHARD = 256
+
+    def __init__(self, ds, encoder, n: int, seed: int, folder: Path, desc: str = "encoding",
+                 key: dict | None = None):
+        from bike8d.atomic import atomic_path
+
+        folder.mkdir(parents=True, exist_ok=True)
+        key = {"n": n, "seed": seed, **(key or {})}
+        key_file = folder / "key.json"
+        if key_file.is_file() and json.loads(key_file.read_text()) != key:
+            raise Bike8dError(f"{folder}: encoded with other settings than this run's ({key_file}); "
+                              "remove the folder or choose another --out")
+        write_json_atomic(key_file, key)
+        self.items: list[dict] = []
+        for start in tqdm(range(0, n, self.SHARD), desc=desc, dynamic_ncols=True, leave=False):
+            path = folder / f"{start:07d}.pt"
+            if path.is_file():
+                self.items += torch.load(path, weights_only=True)
+                continue
+            part = []
+            for j in range(start, min(n, start + self.SHARD)):
+                item = ds[(j % len(ds), int(seed * 1_000_033 + j) % 2**63)]
+                feats = encoder.features(item["crop"][None].float() / 255)
+                part.append({**item, "feats_k": [f[0].half() for f in feats]})
+            with atomic_path(str(path), suffix=".pt") as tmp:
+                torch.save(part, tmp)
+            self.items += part
+
+    def __len__(self) -> int:
+        return len(self.items)
+
+    def __getitem__(self, key) -> dict:  # (index, seed) from epoch_batches / real_batch, or an index
+        item = self.items[key[0] if isinstance(key, tuple) else key]
+        return {**item, "feats_k": [f.float() for f in item["feats_k"]]}
 
 
 def train(cfg: Config, data: str, out: str, real: str | None = None, resume: bool = False) -> dict:
@@ -345,6 +422,20 @@ def train(cfg: Config, data: str, out: str, real: str | None = None, resume: boo
     }
     if cfg.train.init and not resume:
         init_weights(net, cfg.model, cfg.train.init)
+    if cfg.train.frozen_samples:
+        frozen = net.encoder_k.frozen_part
+        if frozen is None:
+            raise Bike8dError(f"train.frozen_samples: model.encoder {mc.encoder!r} has no frozen part")
+        tc = to_dict(cfg.train)
+        key = {"model": {k: getattr(mc, k) for k in ("crop_size", "image_size", "isnet_model")},
+               "train": {k: tc[k] for k in ITEM_KEYS}}
+        train_ds = EncodedSamples(train_ds, frozen, cfg.train.frozen_samples, cfg.train.seed,
+                                  out_dir / "encoded" / "train", "encoding renders",
+                                  {**key, "data": os.path.abspath(data)})
+        if real_ds is not None:
+            real_ds = EncodedSamples(real_ds, frozen, len(real_ds) * cfg.train.frozen_real_passes,
+                                     cfg.train.seed + REAL_SEED_OFFSET, out_dir / "encoded" / "real",
+                                     "encoding photos", {**key, "data": os.path.abspath(real)})
     if resume:
         tensors, meta = read_checkpoint(last)
         saved = config_from_dict(meta["config"], f"checkpoint {last}")

@@ -448,3 +448,29 @@ def test_init_default_is_the_shipped_model():
     shipped, _ = read_checkpoint(default_weights())
     sd = net.state_dict()
     assert all(torch.equal(sd[k[len("model."):]], v) for k, v in shipped.items() if k.startswith("model."))
+
+
+def test_intermediate_validation_on_the_first_val_max_samples(full_run, sets):
+    """train.val_max: the first N validation samples, scored against those N alone (every one matched),
+    the same numbers as the whole split's predictions cut to them."""
+    from bike8d.evaluate import eval_dataset, ground_truth
+    from bike8d.model.checkpoint import load_model
+    from bike8d.train import _validate
+
+    synth, _ = sets
+    out, _, cfg = full_run
+    net, _ = load_model(out / "best.safetensors")
+    _, val = load_split(synth, "val", synthetic=True)
+    ds = eval_dataset(val, synth, cfg.model, None, True)
+    gt = ground_truth(synth)
+    _, whole, preds = _validate(net, ds, cfg, "cpu", gt)
+    _, part, part_preds = _validate(net, ds, cfg, "cpu", gt, limit=2)
+    assert len(val) > 2 and len(part_preds) == 2 and part["n"] == 2 and whole["n"] == len(val)
+    assert [p["image_id"] for p in part_preds] == [p["image_id"] for p in preds[:2]]
+    from bike8d.metrics import compute_metrics
+
+    ids = {p["image_id"] for p in preds[:2]}
+    sub = {**gt, "images": [im for im in gt["images"] if im["id"] in ids],
+           "annotations": [a for a in gt["annotations"] if a["image_id"] in ids]}
+    assert part["mae"] == pytest.approx(compute_metrics(sub, preds[:2], "val")["mae"])
+    assert part["ar3d"] == pytest.approx(compute_metrics(sub, preds[:2], "val")["ar3d"])

@@ -86,7 +86,7 @@ def set_path(cfg, dotted: str, value, where: str):
 
 @dataclass
 class NetworkConfig:
-    encoder: str = "conv"  # registry name: "conv" (CPU, trained) or "sam_vit_b" (frozen, the paper)
+    encoder: str = "conv"  # registry name: "conv" (CPU, trained), "sam_vit_b" (frozen, the paper), "isnet"
     crop_size: int = 160  # side S of the crop I_b fed to the keypoint branch, px (paper 512)
     image_size: int = 128  # side of the resized full image I for the translation branch, px (paper 512)
     share_encoder: bool = False  # one encoder for both branches (always for frozen encoders)
@@ -95,6 +95,8 @@ class NetworkConfig:
     conv_stem: int = 24  # conv encoder stem channels
     sam_checkpoint: str = ""  # path of sam_vit_b_01ec64.pth (encoder sam_vit_b)
     sam_image_size: int = 1024  # SAM input side: images are resized to it (1024 -> 64 x 64 latent)
+    isnet_model: str = ""  # path of an IS-Net ONNX export (encoder isnet; scripts/get_segmenter.py)
+    encoder_t: str = ""  # the translation branch's own encoder ("": as `encoder`, shared when frozen)
     adaptor_channels: int = 96  # width of the adaptor conv stages
     adaptor_k_size: int = 4  # A_K output side: latent vector = latent_dim = C x side^2
     adaptor_t_size: int = 2  # A_T output side (paper 256 x 2 x 2)

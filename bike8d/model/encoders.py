@@ -8,6 +8,9 @@ their own weights file).
 Registry (`ENCODERS`, name -> builder(config) -> Encoder):
 - "conv":      compact residual CNN trained from scratch (the CPU default).
 - "sam_vit_b": SAM's ViT-b image encoder, frozen, weights from `model.sam_checkpoint` (the paper).
+- "isnet":     IS-Net's decoder maps (a segmenter pretrained on real photos; ONNX Runtime), frozen, from
+               `model.isnet_model` (the CPU's stand-in for SAM: docs/training.md, "A frozen encoder").
+- "conv+isnet": the conv encoder's maps and IS-Net's side by side (trained + frozen).
 """
 
 from __future__ import annotations
@@ -15,11 +18,13 @@ from __future__ import annotations
 from collections.abc import Callable
 from typing import TYPE_CHECKING
 
+import numpy as np
 import torch
 import torch.nn.functional as F
 from torch import nn
 
-from bike8d.model import sam
+from bike8d.errors import Bike8dError
+from bike8d.model import isnet, sam
 from bike8d.model.blocks import ResBlock
 
 if TYPE_CHECKING:
@@ -51,6 +56,17 @@ class Encoder(nn.Module):
 
     def features(self, x: torch.Tensor) -> list[torch.Tensor]:
         return [self(x)]
+
+    @property
+    def frozen_part(self) -> Encoder | None:
+        """The frozen encoder whose maps may be computed beforehand (train.frozen_samples), or None."""
+        return self if self.frozen else None
+
+    def features_with(self, x: torch.Tensor, frozen_maps: list[torch.Tensor]) -> list[torch.Tensor]:
+        """features(x), given frozen_part's maps of x computed beforehand."""
+        if self.frozen_part is not self:
+            raise TypeError(f"{type(self).__name__} has no frozen part to be given")
+        return frozen_maps
 
 
 class ConvEncoder(Encoder):
@@ -131,6 +147,76 @@ class SamEncoder(Encoder):
             return self.vit(x.contiguous())  # (B, 256, image_size / 16, image_size / 16)
 
 
+class IsNetEncoder(Encoder):
+    """IS-Net's decoder maps at strides 4, 8 and 16 of the crop (64, 128 and 256 channels), frozen; the
+    last is the latent. RGB [0, 1] -> x255, (x - 128) / 256 as the segmenter; the export is resized to
+    `size` (a multiple of 64) and run image by image on the CPU (its batch is fixed at 1)."""
+
+    frozen = True
+    STRIDES = (4, 8, 16)
+
+    def __init__(self, path: str, size: int):
+        super().__init__()
+        self.session, self.input, self.names, self._channels = isnet.feature_session(
+            path, size, self.STRIDES, threads=torch.get_num_threads())
+        self.size = size
+        self.out_channels = self._channels[-1]
+        self.stride = self.STRIDES[-1]
+        self.train(False)
+
+    def train(self, mode: bool = True) -> IsNetEncoder:  # always eval: frozen
+        return super().train(False)
+
+    def out_size(self, size: int) -> int:
+        return self.size // self.stride
+
+    @property
+    def feature_channels(self) -> list[int]:
+        return list(self._channels)
+
+    def features(self, x: torch.Tensor) -> list[torch.Tensor]:
+        with torch.no_grad():
+            x = x.float()
+            if x.shape[-1] != self.size or x.shape[-2] != self.size:
+                x = F.interpolate(x, size=(self.size, self.size), mode="bilinear", align_corners=False)
+            a = ((x.cpu() * 255 - isnet.MEAN) / isnet.STD).contiguous().numpy()
+            runs = [self.session.run(self.names, {self.input: a[i : i + 1]}) for i in range(len(a))]
+            return [torch.from_numpy(np.concatenate([r[j] for r in runs])).to(x.device)
+                    for j in range(len(self.names))]
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.features(x)[-1]
+
+
+class ConvIsNetEncoder(ConvEncoder):
+    """The conv encoder's maps (trained) with IS-Net's (frozen) concatenated at strides 4, 8 and 16, the
+    conv's channels first: a conv network given IS-Net's maps beside its own (train.init from a conv
+    checkpoint starts at that network's function, the new input channels' weights at zero)."""
+
+    def __init__(self, widths: tuple[int, ...], blocks: tuple[int, ...], stem: int, isnet: IsNetEncoder):
+        super().__init__(widths, blocks, stem)
+        if self.stride != isnet.stride or len(widths) != len(isnet.STRIDES):
+            raise Bike8dError(f"model.encoder conv+isnet: conv_widths {list(widths)} must give strides "
+                              f"{list(isnet.STRIDES)}, as IS-Net's maps")
+        self.isnet = isnet
+        self._channels = [a + b for a, b in zip(self._widths, isnet.feature_channels)]
+        self.out_channels = self._channels[-1]
+
+    @property
+    def feature_channels(self) -> list[int]:
+        return list(self._channels)
+
+    @property
+    def frozen_part(self) -> Encoder:
+        return self.isnet
+
+    def features_with(self, x: torch.Tensor, frozen_maps: list[torch.Tensor]) -> list[torch.Tensor]:
+        return [torch.cat([a, b.to(a.dtype)], 1) for a, b in zip(super().features(x), frozen_maps)]
+
+    def features(self, x: torch.Tensor) -> list[torch.Tensor]:
+        return self.features_with(x, self.isnet.features(x))
+
+
 def _build_conv(cfg: NetworkConfig) -> Encoder:
     return ConvEncoder(tuple(cfg.conv_widths), tuple(cfg.conv_blocks), cfg.conv_stem)
 
@@ -139,7 +225,17 @@ def _build_sam_vit_b(cfg: NetworkConfig) -> Encoder:
     return SamEncoder(cfg.sam_checkpoint, cfg.sam_image_size, sam.VIT_B)
 
 
+def _build_isnet(cfg: NetworkConfig) -> Encoder:
+    return IsNetEncoder(cfg.isnet_model, cfg.crop_size)
+
+
+def _build_conv_isnet(cfg: NetworkConfig) -> Encoder:
+    return ConvIsNetEncoder(tuple(cfg.conv_widths), tuple(cfg.conv_blocks), cfg.conv_stem, _build_isnet(cfg))
+
+
 ENCODERS: dict[str, Callable[[NetworkConfig], Encoder]] = {
     "conv": _build_conv,
     "sam_vit_b": _build_sam_vit_b,
+    "isnet": _build_isnet,
+    "conv+isnet": _build_conv_isnet,
 }

@@ -159,7 +159,7 @@ class Bike8dNet(nn.Module):
 
     def forward(
         self, crop: torch.Tensor, image: torch.Tensor, box_info: torch.Tensor, real: bool = False,
-        camera: dict[str, torch.Tensor] | None = None,
+        camera: dict[str, torch.Tensor] | None = None, feats_k: list[torch.Tensor] | None = None,
     ) -> dict[str, torch.Tensor]:
         """Args:
             crop: (B, 3, S, S) crop I_b, uint8 or float in [0, 1].
@@ -168,6 +168,8 @@ class Bike8dNet(nn.Module):
             real: compute only the heads a real batch trains (kp2d, aux).
             camera: the per-sample camera, CAMERA_KEYS: K (B, 3, 3), C (B, 3), R (B, 3, 3), box (B, 4)
                 COCO, size (B, 2) image W, H -- needed by a camera-aware network, unused otherwise.
+            feats_k: the maps of `crop` by encoder_k's frozen part, computed beforehand (cached for
+                training: train.frozen_samples); the frozen part is then not run again.
         Returns a dict: kp2d (B, 11, 2) normalised crop coords, aux (B, 2) normalised box centre, and
         unless real: pose (B, 8) degrees/metres, pose_norm (B, 8) domain-normalised (periodic angles:
         wrapped angle / 180), theta_y_vec / theta_p_vec (B, 2) unit (cos, sin), delta_norm (B, 11, 3)
@@ -186,7 +188,11 @@ class Bike8dNet(nn.Module):
             box_info = view_info(camera["box"], camera["K"], camera["R"], camera["size"])
         box_info = box_info.float() * self.cfg.box_info_gain  # (B, 4) or (B, VIEW_INFO_DIM)
         heat = self.cfg.keypoint_head == "heatmap"
-        feats_k = self.encoder_k.features(crop) if heat else [self.encoder_k(crop)]  # [..., (B, C, h, h)]
+        if feats_k is None:  # [..., (B, C, h, h)]
+            feats_k = self.encoder_k.features(crop) if heat else [self.encoder_k(crop)]
+        else:
+            feats_k = self.encoder_k.features_with(crop, feats_k)
+            feats_k = feats_k if heat else feats_k[-1:]
         zk = self.adaptor_k(feats_k[-1])  # (B, latent_dim)
         f_k = self.l_k(zk, box_info)  # (B, feature_dim)
         zt = self.adaptor_t(
@@ -326,8 +332,13 @@ def build_network(cfg: NetworkConfig, kappa_mu: torch.Tensor | None = None) -> B
         raise Bike8dError("model.keypoint_pairs: axial needs model.keypoint_head: heatmap")
     if cfg.encoder not in ENCODERS:
         raise Bike8dError(f"model.encoder: unknown encoder {cfg.encoder!r}; known: {', '.join(ENCODERS)}")
+    if cfg.encoder_t and cfg.encoder_t not in ENCODERS:
+        raise Bike8dError(f"model.encoder_t: unknown encoder {cfg.encoder_t!r}; known: {', '.join(ENCODERS)}")
     encoder_k = ENCODERS[cfg.encoder](cfg)
-    encoder_t = encoder_k if (cfg.share_encoder or encoder_k.frozen) else ENCODERS[cfg.encoder](cfg)
+    if cfg.encoder_t and not cfg.share_encoder:  # e.g. a frozen crop encoder, a trained one for I
+        encoder_t = ENCODERS[cfg.encoder_t](cfg)
+    else:
+        encoder_t = encoder_k if (cfg.share_encoder or encoder_k.frozen) else ENCODERS[cfg.encoder](cfg)
     lat_k = encoder_k.out_size(cfg.crop_size)
     lat_t = encoder_t.out_size(cfg.image_size)
     if lat_k < 1 or lat_t < 1:

@@ -6,7 +6,7 @@ No weights ship with bike8d: `scripts/get_segmenter.py` assembles IS-Net from th
 The model takes 1 x 3 x S x S (S = 1024 for that export) RGB normalised as (x - 128) / 256 and returns
 the foreground probability as its first output (1 x 1 x S x S, in [0, 1]); the photo is stretched to
 S x S and the mask stretched back, as its own web runtime does. `resize_model` rewrites the export for a
-smaller S (`scripts/get_segmenter.py --size 512`: about 4x faster, nearly the same masks).
+smaller S (bike8d.model.isnet; `scripts/get_segmenter.py --size 512`: about 4x faster, nearly the same masks).
 """
 
 from __future__ import annotations
@@ -18,49 +18,7 @@ import numpy as np
 
 from bike8d.data.looks import grey_background  # the same greying as training's simulated masks
 from bike8d.errors import Bike8dError
-
-MEAN, STD = 128.0, 256.0
-SIZE_QUANTUM = 64  # IS-Net halves its input six times: a resized model's side is a multiple of this
-
-
-def resize_model(src: str | os.PathLike, dst: str | os.PathLike, size: int) -> None:
-    """Write `src` (an ONNX export for a square input) as a model for `size` x `size` inputs.
-
-    The export fixes every Resize's target size for its own input side; they are scaled by
-    size / side, and the graph's input and 4-D outputs rewritten. Needs the `onnx` package (the
-    `onnx` extra). Written atomically.
-    """
-    import onnx
-    from onnx import numpy_helper
-
-    from bike8d.atomic import atomic_path
-
-    if size < SIZE_QUANTUM or size % SIZE_QUANTUM:
-        raise Bike8dError(f"--size {size}: must be a positive multiple of {SIZE_QUANTUM}")
-    model = onnx.load(os.fspath(src))
-    dims = model.graph.input[0].type.tensor_type.shape.dim
-    side = dims[2].dim_value if len(dims) == 4 else 0
-    if not side or side != dims[3].dim_value:
-        shape = [d.dim_value or d.dim_param for d in dims]
-        raise Bike8dError(f"{src}: expected a fixed square input (1, 3, S, S), got {shape}")
-    sizes = {n.input[3] for n in model.graph.node
-             if n.op_type == "Resize" and len(n.input) > 3 and n.input[3]}
-    for k, init in enumerate(model.graph.initializer):
-        if init.name in sizes:
-            a = numpy_helper.to_array(init).copy()
-            if ((a[2:] * size) % side).any():
-                raise Bike8dError(f"{src}: Resize {init.name} to {a.tolist()} does not scale to side {size}")
-            a[2:] = a[2:] * size // side
-            model.graph.initializer[k].CopyFrom(numpy_helper.from_array(a, init.name))
-    for v in [*model.graph.input, *model.graph.output]:
-        d = v.type.tensor_type.shape.dim
-        if len(d) == 4:
-            for j in (2, 3):
-                if d[j].dim_value:
-                    d[j].dim_value = d[j].dim_value * size // side
-    del model.graph.value_info[:]  # inferred shapes of the old side
-    with atomic_path(os.fspath(dst), suffix=".onnx") as tmp:
-        onnx.save(model, tmp)
+from bike8d.model.isnet import MEAN, STD, resize_model  # noqa: F401 - resize_model: get_segmenter.py
 
 
 class Segmenter:
