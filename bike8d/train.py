@@ -288,9 +288,10 @@ ENCODER_KEYS = ("encoder", "encoder_t", "isnet_model", "sam_checkpoint", "sam_im
 def init_weights(net: Bike8dNet, mc: NetworkConfig, path: str) -> None:
     """Load a checkpoint's weights into a fresh network of the same model config (train.init; "default":
     the model shipped in the package). A config that differs only in ENCODER_KEYS (another crop encoder)
-    loads every tensor whose name and shape match, and says how many did not; a weight that reads more
-    input channels than the checkpoint's (conv -> conv+isnet: maps added after its own) gets the
-    checkpoint's for those and zeros for the new ones, so the network starts as the checkpoint's."""
+    loads every tensor whose name and shape match, and says how many did not (a new crop encoder: the
+    weights reading its maps start fresh). Where the checkpoint's crop encoder is kept whole and maps are
+    added after its own (conv -> conv+isnet), a weight reading more input channels gets the checkpoint's
+    for the old ones and zeros for the new, so the network starts as the checkpoint's."""
     tensors, meta = read_checkpoint(default_weights() if path == "default" else path)
     saved = config_from_dict(meta["config"], f"train.init {path}").model
     diff = [k for k, v in to_dict(mc).items() if to_dict(saved).get(k) != v]
@@ -303,11 +304,13 @@ def init_weights(net: Bike8dNet, mc: NetworkConfig, path: str) -> None:
     own = net.state_dict()
     sd = {k[len("model."):]: v for k, v in tensors.items() if k.startswith("model.")}
     same = {k: v for k, v in sd.items() if k in own and own[k].shape == v.shape}
-    for k, v in sd.items():  # more input channels (maps added after the old ones): the old function
-        w = own.get(k)
-        if (w is not None and k not in same and w.dim() == v.dim() >= 2 and w.shape[0] == v.shape[0]
-                and w.shape[2:] == v.shape[2:] and w.shape[1] > v.shape[1]):
-            same[k] = torch.cat([v, v.new_zeros(w.shape[0], w.shape[1] - v.shape[1], *w.shape[2:])], 1)
+    old_maps = [k for k in sd if k.startswith("encoder_k.")]
+    if old_maps and all(k in same for k in old_maps):  # the crop encoder kept, maps added after its own:
+        for k, v in sd.items():  # the weights reading them get zeros for the new channels (old function)
+            w = own.get(k)
+            if (w is not None and k not in same and w.dim() == v.dim() >= 2 and w.shape[0] == v.shape[0]
+                    and w.shape[2:] == v.shape[2:] and w.shape[1] > v.shape[1]):
+                same[k] = torch.cat([v, v.new_zeros(w.shape[0], w.shape[1] - v.shape[1], *w.shape[2:])], 1)
     net.load_state_dict(same, strict=False)
     fresh = [k for k in own if k not in same and not k.startswith(net.frozen_prefixes())]
     log.info("initialised %d of %d tensors from %s (encoder changed: %s); %d new: %s",

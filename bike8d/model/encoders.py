@@ -15,6 +15,8 @@ Registry (`ENCODERS`, name -> builder(config) -> Encoder):
 
 from __future__ import annotations
 
+import copy
+import os
 from collections.abc import Callable
 from typing import TYPE_CHECKING
 
@@ -167,6 +169,13 @@ class IsNetEncoder(Encoder):
     def train(self, mode: bool = True) -> IsNetEncoder:  # always eval: frozen
         return super().train(False)
 
+    def __deepcopy__(self, memo: dict) -> IsNetEncoder:  # copies share the (stateless) ONNX session
+        new = self.__class__.__new__(self.__class__)
+        memo[id(self)] = new
+        for k, v in self.__dict__.items():
+            new.__dict__[k] = v if k == "session" else copy.deepcopy(v, memo)
+        return new
+
     def out_size(self, size: int) -> int:
         return self.size // self.stride
 
@@ -225,8 +234,14 @@ def _build_sam_vit_b(cfg: NetworkConfig) -> Encoder:
     return SamEncoder(cfg.sam_checkpoint, cfg.sam_image_size, sam.VIT_B)
 
 
+ISNET_ENV = "BIKE8D_ISNET_MODEL"  # the IS-Net export to use where a checkpoint's model.isnet_model is missing
+
+
 def _build_isnet(cfg: NetworkConfig) -> Encoder:
-    return IsNetEncoder(cfg.isnet_model, cfg.crop_size)
+    path = cfg.isnet_model
+    if not os.path.isfile(path) and os.environ.get(ISNET_ENV):  # a checkpoint trained on another machine
+        path = os.environ[ISNET_ENV]
+    return IsNetEncoder(path, cfg.crop_size)
 
 
 def _build_conv_isnet(cfg: NetworkConfig) -> Encoder:

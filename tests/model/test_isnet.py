@@ -5,6 +5,7 @@ from a network with another crop encoder, and conv+isnet starting as the conv ne
 
 from __future__ import annotations
 
+import copy
 import json
 
 import numpy as np
@@ -70,15 +71,24 @@ def test_features_are_the_models_maps_at_strides_4_8_16(tmp_path, exported):
     for g, r in zip(got, ref):
         np.testing.assert_allclose(g.numpy(), r.numpy(), atol=1e-4)
     assert torch.equal(enc(x), got[-1])
+    twin = copy.deepcopy(enc)  # as benchmarks copy a network: the session is shared, not pickled
+    assert twin.session is enc.session and torch.equal(twin(x), got[-1])
     assert enc.train().training is False  # frozen: always eval
 
 
-def test_errors_name_the_field(tmp_path):
+def test_errors_name_the_field(tmp_path, monkeypatch):
     with pytest.raises(Bike8dError, match="model.isnet_model .*no such file"):
         IsNetEncoder(str(tmp_path / "missing.onnx"), 64)
     (tmp_path / "junk.onnx").write_bytes(b"not onnx")
     with pytest.raises(Bike8dError, match="model.isnet_model .*junk.onnx: not an ONNX model"):
         IsNetEncoder(str(tmp_path / "junk.onnx"), 64)
+    cfg = load_config(None, [f"model.{k}={v}" for k, v in ISNET_MODEL.items()]
+                      + [f"model.isnet_model={tmp_path / 'elsewhere.onnx'}"])
+    with pytest.raises(Bike8dError, match="BIKE8D_ISNET_MODEL"):
+        build_network(cfg.model)
+    good, _ = export(tmp_path / "here.onnx", 64)
+    monkeypatch.setenv("BIKE8D_ISNET_MODEL", str(good))  # a checkpoint trained on another machine
+    assert build_network(cfg.model).encoder_k.feature_channels == [4, 8, 12]
     path, _ = export(tmp_path / "short.onnx", 64, with_stride_16=False)
     with pytest.raises(Bike8dError, match="no multi-channel output at stride 16"):
         IsNetEncoder(str(path), 64)
@@ -150,7 +160,9 @@ def test_init_from_another_crop_encoder_loads_what_matches(toy_isnet, synthetic_
     assert any(k.startswith("model.encoder_t.") for k in same)
     assert any(k.startswith("model.dec_r.") for k in same)
     assert all(torch.allclose(got[k], src[k], atol=1e-6) for k in same)
-    assert any(k not in src or got[k].shape != src[k].shape for k in got if k.startswith("model.adaptor_k."))
+    w = "model.adaptor_k.net.0.conv1.weight"  # reads the new encoder's maps: fresh, not zero-padded
+    assert got[w].shape != src[w].shape and got[w].abs().sum() > 0
+    assert not torch.equal(got[w][:, : src[w].shape[1]], src[w])
     wider = _config(toy_isnet, tmp_path, init=str(tmp_path / "conv" / "last.safetensors"))
     wider.model.head_hidden = 7
     with pytest.raises(Bike8dError, match="model config differs in .*head_hidden"):
@@ -189,7 +201,8 @@ def test_conv_isnet_starts_as_the_conv_network_and_trains_over_encoded_maps(
     got, _ = read_checkpoint(tmp_path / "fused" / "last.safetensors")
     src, _ = read_checkpoint(tmp_path / "conv" / "last.safetensors")
     w = "model.adaptor_k.net.0.conv1.weight"
-    assert got[w].shape[1] == src[w].shape[1] + 12 and got[w][:, 16:].abs().sum() > 0  # IS-Net's weights learnt
+    assert got[w].shape[1] == src[w].shape[1] + 12
+    assert got[w][:, 16:].abs().sum() > 0  # the weights on IS-Net's maps were learnt
     assert not torch.equal(got["model.encoder_k.stem.0.weight"], src["model.encoder_k.stem.0.weight"])
     with pytest.raises(Bike8dError, match="conv_widths .* must give strides"):
         cfg.model.conv_widths, cfg.model.conv_blocks = [8, 16], [1, 1]
