@@ -41,6 +41,7 @@ from bike8d.model.checkpoint import (
     default_weights,
     load_optimizer,
     load_weights,
+    model_state,
     read_checkpoint,
     save_checkpoint,
 )
@@ -302,7 +303,7 @@ def init_weights(net: Bike8dNet, mc: NetworkConfig, path: str) -> None:
         log.info("initialised from %s", meta["path"])
         return
     own = net.state_dict()
-    sd = {k[len("model."):]: v for k, v in tensors.items() if k.startswith("model.")}
+    sd = model_state(tensors)
     same = {k: v for k, v in sd.items() if k in own and own[k].shape == v.shape}
     old_maps = [k for k in sd if k.startswith("encoder_k.")]
     if old_maps and all(k in same for k in old_maps):  # the crop encoder kept, maps added after its own:

@@ -107,8 +107,13 @@ def load_model(path: str | os.PathLike, device: str | torch.device = "cpu") -> t
     return model.to(device).eval(), meta
 
 
+def model_state(tensors: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+    """The network's state dict in a checkpoint's tensors (their "model." keys, the prefix dropped)."""
+    return {k[len("model.") :]: v for k, v in tensors.items() if k.startswith("model.")}
+
+
 def load_weights(model: Bike8dNet, tensors: dict[str, torch.Tensor], where: str) -> None:
-    sd = {k[len("model.") :]: v for k, v in tensors.items() if k.startswith("model.")}
+    sd = model_state(tensors)
     missing, unexpected = model.load_state_dict(sd, strict=False)
     missing = [k for k in missing if not k.startswith(model.frozen_prefixes())]
     if missing or unexpected:

@@ -5,8 +5,9 @@ No weights ship with bike8d: `scripts/get_segmenter.py` assembles IS-Net from th
 `@imgly/background-removal-data` (licence AGPL-3.0) into a cache folder, never into the repository.
 The model takes 1 x 3 x S x S (S = 1024 for that export) RGB normalised as (x - 128) / 256 and returns
 the foreground probability as its first output (1 x 1 x S x S, in [0, 1]); the photo is stretched to
-S x S and the mask stretched back, as its own web runtime does. `resize_model` rewrites the export for a
-smaller S (bike8d.model.isnet; `scripts/get_segmenter.py --size 512`: about 4x faster, nearly the same masks).
+S x S and the mask stretched back, as its own web runtime does. `bike8d.model.isnet.resize_model`
+rewrites the export for a smaller S (`scripts/get_segmenter.py --size 512`: about 4x faster, nearly the
+same masks).
 """
 
 from __future__ import annotations
@@ -18,7 +19,7 @@ import numpy as np
 
 from bike8d.data.looks import grey_background  # the same greying as training's simulated masks
 from bike8d.errors import Bike8dError
-from bike8d.model.isnet import MEAN, STD, resize_model  # noqa: F401 - resize_model: get_segmenter.py
+from bike8d.model.isnet import MEAN, STD
 
 
 class Segmenter:

@@ -97,7 +97,8 @@ def test_resize_model_rewrites_fixed_resize_sizes(tmp_path):
     import onnxruntime as ort
 
     pytest.importorskip("onnx")
-    from bike8d.photos.segmenter import Segmenter, resize_model
+    from bike8d.model.isnet import resize_model
+    from bike8d.photos.segmenter import Segmenter
 
     src = tmp_path / "fixed.onnx"
     _fixed_size_model(src, 128)
