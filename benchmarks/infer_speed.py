@@ -433,6 +433,13 @@ def measure_default(args, rows: list[dict], notes: list[str]) -> tuple[str, floa
         for fit, model in ((True, net), (False, bare)):
             progress(f"Predictor, batch {b}, {'with' if fit else 'without'} fit")
             rows.append(row(f"{name}: Predictor.predict_many", b, fit, time_predictor(model, b, args.frames)))
+    if args.flip:
+        flipped = copy.copy(net)
+        flipped.cfg = dataclasses.replace(mc, fit_flip=True)
+        for b in BATCHES:
+            progress(f"Predictor, batch {b}, with fit and the flip test")
+            rows.append(row(f"{name} + flip test (model.fit_flip): Predictor.predict_many", b, True,
+                            time_predictor(flipped, b, args.frames)))
     if not (mc.fit_articulation or mc.fit_pose):
         notes.append("the default config has no test-time fit: with fit = without fit")
     onnx = None
@@ -491,6 +498,7 @@ def main() -> None:
     ap.add_argument("--paper-frames", type=int, default=3, help="timed calls for the paper network")
     ap.add_argument("--no-paper", action="store_true", help="skip the paper recipe")
     ap.add_argument("--no-onnx", action="store_true", help="skip ONNX Runtime")
+    ap.add_argument("--flip", action="store_true", help="also time the Predictor with the flip test")
     ap.add_argument("--no-paper-onnx", action="store_true", help="skip ONNX Runtime for the paper network")
     ap.add_argument("--out", default=None, help="also write the numbers to this JSON file")
     ap.add_argument("--segmenter", default=None, metavar="ONNX", nargs="+",

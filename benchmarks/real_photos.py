@@ -142,6 +142,7 @@ def main() -> None:
                     help="folder caching the segmenter's masks (one .npy a photo, keyed by model and photo)")
     ap.add_argument("--split", default="val", choices=["val", "train", "all"],
                     help="the dev set's part: val (held out from training, default), train, or all")
+    ap.add_argument("--flip", action="store_true", help="the flip test (model.fit_flip)")
     ap.add_argument("--committed-only", action="store_true",
                     help="only the photos committed in benchmarks/real_dev/images (a sheet to publish)")
     args = ap.parse_args()
@@ -154,7 +155,8 @@ def main() -> None:
         raise SystemExit(f"{args.data}: no bicycles in split {args.split!r}")
     used = {a["image_id"] for a in anns}
     images = {im["id"]: im for im in doc["images"] if im["id"] in used}
-    pred = Predictor.from_checkpoint(args.model) if args.model else Predictor.from_pretrained()
+    kw = {"flip": True} if args.flip else {}
+    pred = Predictor.from_checkpoint(args.model, **kw) if args.model else Predictor.from_pretrained(**kw)
     photos = {i: load_image(os.path.join(args.data, im["file_name"])) for i, im in images.items()}
     Ks = {i: Camera(K=camera_for(p, fov=None if p.focal_35mm else args.fov)[0], width=p.width,
                     height=p.height) for i, p in photos.items()}
@@ -166,7 +168,8 @@ def main() -> None:
         seen = {i: seg.suppress(rgb, cached_mask(seg, rgb, args.masks, images[i]["file_name"]))
                 for i, rgb in seen.items()}
     metrics, tiles = {"model": pred.meta.get("path"), "segmenter": args.segmenter, "fov": args.fov,
-                      "split": args.split, "photos": len(images)}, []
+                      "split": args.split, "flip": args.flip,
+                      "photos": len(images)}, []
     for kind, field in KINDS.items():
         items = [(seen[a["image_id"]], [a[field]], Ks[a["image_id"]], a["image_id"]) for a in anns]
         preds = [r[0] for r in pred.predict_many(items)]

@@ -82,6 +82,7 @@ def _predict(args):
         box_kind=args.box_kind,
         vis=not args.no_vis,
         batch_size=args.batch_size,
+        flip=args.flip,
     )
     summary = predict_photos(args.paths, args.out, opts)
     n = sum(im["boxes"] for im in summary["images"])
@@ -224,6 +225,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="what the boxes cover: the bicycle alone, or bicycle and rider (the default model's "
                    "training boxes; a detector's bicycles are merged with the person riding them)")
     s.add_argument("--batch-size", type=int, default=16, help="boxes a forward pass")
+    s.add_argument("--flip", action=argparse.BooleanOptionalAction, default=None,
+                   help="flip test: the network also reads each photo mirrored, the readings combined "
+                   "(twice the network's time; default: the model's model.fit_flip)")
     s.add_argument("--no-vis", action="store_true", help="no pictures, predictions only")
     s.set_defaults(fn=_predict)
 

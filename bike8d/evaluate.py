@@ -16,6 +16,7 @@ from bike8d.errors import Bike8dError
 from bike8d.geometry.camera import Camera
 from bike8d.losses import LossConfig, compute_losses
 from bike8d.model.checkpoint import load_model
+from bike8d.model.flip import flip_forward
 from bike8d.predictor import carry_to_camera, spec_cameras, to_predictions
 
 log = logging.getLogger(__name__)
@@ -70,7 +71,11 @@ def predict(
             camera=cams,
         )
         samples = [dataset.samples[int(i)] for i in batch["index"]]
-        fitted = model.fit(out, cams["K"], cams["C"], batch["box"], cams["R"])
+        seen = out
+        if model.cfg.fit_flip:
+            seen = flip_forward(model, batch["crop"].to(memory_format=mf), batch["image"].to(memory_format=mf),
+                                batch["box_info"], cams, out)
+        fitted = model.fit(seen, cams["K"], cams["C"], batch["box"], cams["R"])
         new = to_predictions(fitted, [s.bbox for s in samples], [s.image_id for s in samples],
                              model.cfg.crop_size)
         if not model.cfg.camera_aware:

@@ -12,6 +12,7 @@ default scaled to the image), and the predictions are in that camera's world fra
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 
 import cv2
@@ -25,6 +26,7 @@ from bike8d.geometry.rotation import euler_xyz_from_matrix, euler_xyz_to_matrix
 from bike8d.kinematics.articulation import heading, heading_deg, repose
 from bike8d.kinematics.pose import ROTATION, TRANSLATION, pose_from_dict, pose_to_dict
 from bike8d.model.checkpoint import default_weights, load_model
+from bike8d.model.flip import flip_forward
 
 log = logging.getLogger(__name__)
 cv2.setNumThreads(1)  # OpenCV's spinning thread pool slows torch down badly on few cores (see data/loader.py)
@@ -163,7 +165,10 @@ class Predictor:
     """A trained network on the CPU (or `device`) for images and boxes from any 2D detector."""
 
     def __init__(self, model, meta: dict | None = None, device: str | torch.device = "cpu",
-                 batch_size: int = 16):
+                 batch_size: int = 16, flip: bool | None = None):
+        """flip: the flip test (model.fit_flip; None: the checkpoint's setting)."""
+        if flip is not None:
+            model.cfg = dataclasses.replace(model.cfg, fit_flip=bool(flip))
         self.model = model.to(device).eval()
         self.meta = meta or {}
         self.device = torch.device(device)
@@ -233,6 +238,8 @@ class Predictor:
                   "box": t(boxes), "size": t([[c.width, c.height] for c in nets])}
         x = {k: v.to(self.device) for k, v in x.items()}
         out = self.model(x["crop"], x["image"], x["box_info"], camera=camera)
+        if self.model.cfg.fit_flip:
+            out = flip_forward(self.model, x["crop"], x["image"], x["box_info"], camera, out)
         out = self.model.fit(out, camera["K"], camera["C"], camera["box"], camera["R"])
         preds = to_predictions(out, boxes, [r[3] for r in rows], self.model.cfg.crop_size)
         kc = out["canonical"].double().cpu().numpy()

@@ -27,6 +27,7 @@ from PIL import Image
 from bike8d.data import coco, composite, looks
 from bike8d.data.looks import Looks
 from bike8d.errors import Bike8dError
+from bike8d.geometry.camera import mirror_camera
 from bike8d.geometry.crop import box_info, crop_points, normalise_crop, recrop, warp_crop
 from bike8d.kinematics.keypoints import FLIP_PERMUTATION, NUM_KEYPOINTS
 
@@ -120,20 +121,16 @@ def _read(path: str, mode: str) -> np.ndarray:
         raise Bike8dError(f"image {path}: cannot be read ({e})") from None
 
 
-MIRROR = np.diag([-1.0, 1.0, 1.0])  # x -> -x: the camera of a horizontally flipped image
-
-
 def _targets(sample, W: int, H: int, crop_size: int, flip: bool, box: np.ndarray | None = None) -> dict:
     """Everything but the pixels: box numbers, crop keypoints, camera, 3D fields (zeros on real samples).
-    A flipped sample's camera is mirrored too (principal point u -> W - u, R -> M R M with M = MIRROR):
+    A flipped sample's camera is mirrored too (geometry.camera.mirror_camera: u -> W - u, R -> M R M):
     the view numbers of a camera-aware network then describe the flipped image. box: the crop's box
     (the sample's bbox when None)."""
     box = np.asarray(sample.bbox if box is None else box, np.float64).copy()
     kp = np.asarray(sample.keypoints, np.float64).copy()  # (11, 3)
-    K, R = np.asarray(sample.K, np.float64).copy(), np.asarray(sample.R, np.float64)
+    K, C, R = (np.asarray(a, np.float64) for a in (sample.K, sample.C, sample.R))
     if flip:
-        K[0, 2] = W - K[0, 2]
-        R = MIRROR @ R @ MIRROR
+        K, C, R = mirror_camera(K, C, R, W)
         box[0] = W - box[0] - box[2]
         seen = kp[:, 2] > 0
         kp[seen, 0] = W - kp[seen, 0]
@@ -147,7 +144,7 @@ def _targets(sample, W: int, H: int, crop_size: int, flip: bool, box: np.ndarray
         "kp2d": torch.from_numpy(kp2d.astype(np.float32)),
         "vis": torch.from_numpy(kp[:, 2].astype(np.float32)),
         "K": torch.from_numpy(K.astype(np.float32)),
-        "C": torch.from_numpy(np.asarray(sample.C, np.float32)),
+        "C": torch.from_numpy(C.astype(np.float32)),
         "R": torch.from_numpy(R.astype(np.float32)),
         "size": torch.tensor([float(W), float(H)]),
         "pose": torch.zeros(8),

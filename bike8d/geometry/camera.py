@@ -20,6 +20,20 @@ from bike8d.geometry._backend import check_shape, numpy_compatible
 DEFAULT_SIZE = 512
 DEFAULT_K = np.array([[800.0, 0.0, 256.0], [0.0, 800.0, 256.0], [0.0, 0.0, 1.0]])
 DEFAULT_C = np.array([0.0, -0.75, -12.0])
+MIRROR = np.diag([-1.0, 1.0, 1.0])  # x -> -x: the world and camera of a horizontally flipped image
+
+
+def mirror_camera(K, C, R, width):
+    """The camera of the image flipped left-right (u -> W - u), in the world mirrored by MIRROR:
+    cx -> W - cx (and the skew's sign), C -> M C, R -> M R M. Works on numpy arrays and tensors with
+    leading batch dims (K (..., 3, 3), C (..., 3), R (..., 3, 3), width (...) or a number)."""
+    K, C, R = K.clone() if hasattr(K, "clone") else np.array(K, float), C * 1.0, R * 1.0
+    K[..., 0, 2] = width - K[..., 0, 2]
+    K[..., 0, 1] = -K[..., 0, 1]
+    C[..., 0] = -C[..., 0]
+    R[..., 0, :] = -R[..., 0, :]  # M R M: row 0 and column 0 change sign (their shared entry twice)
+    R[..., :, 0] = -R[..., :, 0]
+    return K, C, R
 
 
 @dataclass(frozen=True)

@@ -12,6 +12,7 @@ import torch
 from bike8d.geometry._backend import check_shape, numpy_compatible
 from bike8d.geometry.rotation import axis_angle_matrix, euler_xyz_to_matrix
 from bike8d.kinematics.keypoints import (
+    FLIP_PERMUTATION,
     NUM_KEYPOINTS,
     PEDAL_AXLE,
     PEDALLED,
@@ -121,3 +122,17 @@ def heading(kc: torch.Tensor, pose: torch.Tensor) -> torch.Tensor:
 def heading_deg(h: torch.Tensor) -> torch.Tensor:
     """Heading angle on the ground plane, atan2(-h_z, h_x) in degrees. (..., 3) -> (...)."""
     return torch.rad2deg(torch.atan2(-h[..., 2], h[..., 0]))
+
+
+@numpy_compatible
+def mirror_canonical(kc: torch.Tensor) -> torch.Tensor:
+    """The canonical keypoints (..., 11, 3) of a bicycle's mirror image (pose: pose.mirror_pose).
+
+    The mirror z -> -z of the body frame trades the left and right parts (FLIP_PERMUTATION); the pedals
+    then also turn half a turn about the crank axis (x, y reflected through the axle), so that at zero
+    articulation the right pedal is forward again (SPEC §3): mirror_pose's theta_p + 180 turns them back.
+    repose(mirror_canonical(kc), mirror_pose(p)) = M repose(kc, p), renamed (M: x -> -x)."""
+    out = kc[..., list(FLIP_PERMUTATION), :] * kc.new_tensor([1.0, 1.0, -1.0])
+    axle = out[..., PEDAL_AXLE : PEDAL_AXLE + 1, :2]
+    out[..., list(PEDALLED), :2] = 2 * axle - out[..., list(PEDALLED), :2]
+    return out

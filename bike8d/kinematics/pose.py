@@ -44,6 +44,30 @@ def wrap_deg(a):
     return (a + 180.0) % 360.0 - 180.0
 
 
+# mirror_pose: the sign each parameter takes and the turn (degrees) added to it
+_MIRROR_SIGN = np.array([1.0, -1.0, -1.0, -1.0, -1.0, -1.0, 1.0, 1.0])
+_MIRROR_TURN = np.array([180.0, 0.0, 0.0, 180.0, 0.0, 0.0, 0.0, 0.0])
+
+
+def mirror_pose(pose):
+    """The pose (..., 8) of the mirror image of a bicycle, in the world mirrored by x -> -x
+    (geometry.camera.MIRROR M: the world of an image flipped left-right). An involution.
+
+    The mirror image M X of a posed bicycle is again a bicycle, the mirror of the body frame M_b (z -> -z)
+    trading its left and right parts (keypoints permuted by kinematics.keypoints.FLIP_PERMUTATION):
+    body rotation M R M_b = Rz(-theta_z) Ry(180 - theta_y) Rx(-theta_x); steering about an axis in the
+    plane of symmetry turns the other way (-theta_s); the crank axis is normal to that plane, so the crank
+    keeps its angle, but the pedal now on the right is the old left one, half a turn on (theta_p + 180);
+    T -> M T. Angles come back wrapped to [-180, 180)."""
+    sign, turn = _MIRROR_SIGN, _MIRROR_TURN
+    if isinstance(pose, torch.Tensor):
+        sign, turn = pose.new_tensor(sign), pose.new_tensor(turn)
+    out = pose * sign + turn
+    periodic = [PARAMS.index(p) for p in sorted(PERIODIC)]
+    out[..., periodic] = wrap_deg(out[..., periodic])
+    return out
+
+
 def normalise(pose: torch.Tensor) -> torch.Tensor:
     """Map a pose (..., 8) to [-1, 1] per parameter by its SPEC domain."""
     c = pose.new_tensor(DOMAIN_CENTRE)

@@ -54,6 +54,7 @@ class PredictOptions:
     box_kind: str = "cyclist"
     vis: bool = True
     batch_size: int = 16
+    flip: bool | None = None  # --flip: the flip test (the network reads the photo mirrored too)
 
 
 def relative_names(paths: list[str], images: list[str]) -> dict[str, str]:
@@ -165,8 +166,8 @@ def predict_photos(paths: list[str], out: str | os.PathLike, opts: PredictOption
         from bike8d.photos.detector import OnnxDetector
 
         detector = OnnxDetector(opts.detector, opts.detector_layout, score_threshold=opts.min_score)
-    predictor = (Predictor.from_checkpoint(opts.model, batch_size=opts.batch_size) if opts.model
-                 else Predictor.from_pretrained(batch_size=opts.batch_size))
+    kw = dict(batch_size=opts.batch_size, flip=opts.flip)
+    predictor = Predictor.from_checkpoint(opts.model, **kw) if opts.model else Predictor.from_pretrained(**kw)
     segmenter = None
     if opts.segmenter is not None:
         from bike8d.photos.segmenter import Segmenter

@@ -228,3 +228,25 @@ def test_batching_changes_nothing(tiny_model):
     for a, b in zip(sum(one, []), sum(many, [])):
         assert np.allclose(a["keypoints_3d"], b["keypoints_3d"], atol=1e-4)
         assert a["image_id"] == b["image_id"]
+
+
+def test_flip_test_answers_a_mirrored_photo_with_the_mirrored_pose(tiny_model):
+    """With the flip test both readings are used whichever way round the photo is: the photo flipped
+    left-right (its box and principal point mirrored too) gets the mirror image of the answer."""
+    from bike8d.kinematics.pose import mirror_pose, pose_from_dict
+
+    rng = np.random.default_rng(5)
+    image = rng.integers(0, 255, (120, 160, 3), dtype=np.uint8)
+    K = np.array([[300.0, 0, 70], [0, 300, 60], [0, 0, 1]])
+    Km = K.copy()
+    Km[0, 2] = 160 - 70
+    pred = Predictor.from_checkpoint(tiny_model, flip=True)
+    [a] = pred.predict(image, [[10, 10, 100, 80]], K=K)
+    [b] = pred.predict(image[:, ::-1].copy(), [[160 - 110, 10, 100, 80]], K=Km)
+    pa, pb = pose_from_dict(a["pose8d"]), mirror_pose(pose_from_dict(b["pose8d"]))
+    d = pa - pb
+    d[[0, 3]] = (d[[0, 3]] + 180) % 360 - 180
+    assert np.abs(d).max() < 0.05, d
+    assert abs((a["heading_deg"] + b["heading_deg"]) % 360 - 180) < 0.05  # 180 - heading
+    plain = Predictor.from_checkpoint(tiny_model).predict(image, [[10, 10, 100, 80]], K=K)[0]
+    assert not np.allclose(pose_from_dict(plain["pose8d"]), pa, atol=1e-3)  # the flip test did something
