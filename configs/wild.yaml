@@ -7,6 +7,10 @@
 #   bike8d synth --out MIX --camera random --random-camera-fraction 0.5 --rider-fraction 0.4 --num 10000 --seed 23
 #   OMP_NUM_THREADS=1 bike8d train --config configs/wild.yaml --data MIX --out runs/wild2 \
 #       --set train.init=runs/wild --set train.epochs=6 --set train.lr=5e-4 --set train.warmup_steps=100
+# Stage 3 (docs/results.md, "Stage 3"): stage 2 fine-tuned on a fresh set, 60 % random cameras,
+#   bike8d synth --out MIX3 --camera random --random-camera-fraction 0.6 --rider-fraction 0.4 --num 10000 --seed 31
+#   OMP_NUM_THREADS=1 bike8d train --config configs/wild.yaml --data MIX3 --out runs/wild3 \
+#       --set train.init=runs/wild2 --set train.epochs=5 --set train.lr=3e-4 --set train.warmup_steps=100
 model:
   encoder: conv
   crop_size: 192             # I_b side, px (paper 512)
