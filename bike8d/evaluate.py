@@ -66,15 +66,11 @@ def predict(
         batch = {k: v.to(device) for k, v in batch.items()}
         # a fixed-camera network works in the SPEC camera and its answer is carried into each image's
         cams = batch if model.cfg.camera_aware else spec_cameras(batch)
-        out = model(
-            batch["crop"].to(memory_format=mf), batch["image"].to(memory_format=mf), batch["box_info"],
-            camera=cams,
-        )
+        crop, image = batch["crop"].to(memory_format=mf), batch["image"].to(memory_format=mf)
+        out = model(crop, image, batch["box_info"], camera=cams)
         samples = [dataset.samples[int(i)] for i in batch["index"]]
-        seen = out
-        if model.cfg.fit_flip:
-            seen = flip_forward(model, batch["crop"].to(memory_format=mf), batch["image"].to(memory_format=mf),
-                                batch["box_info"], cams, out)
+        # the flip test reads the mirrored crop too; the losses stay those of the input as it is
+        seen = flip_forward(model, crop, image, batch["box_info"], cams, out) if model.cfg.fit_flip else out
         fitted = model.fit(seen, cams["K"], cams["C"], batch["box"], cams["R"])
         new = to_predictions(fitted, [s.bbox for s in samples], [s.image_id for s in samples],
                              model.cfg.crop_size)
