@@ -252,10 +252,11 @@ def without_fit(net: Bike8dNet) -> Bike8dNet:
     return bare
 
 
-def time_predictor(net: Bike8dNet, batch: int, frames: int) -> float:
-    """Predictor.predict_many on one image with `batch` boxes in one call, ms per box."""
+def time_predictor(net: Bike8dNet, batch: int, frames: int, flip: bool | None = None) -> float:
+    """Predictor.predict_many on one image with `batch` boxes in one call, ms per box (flip: the flip
+    test; None: the network's model.fit_flip)."""
     image, boxes = scene(batch)
-    predictor = Predictor(net, batch_size=batch)
+    predictor = Predictor(net, batch_size=batch, flip=flip)
     items = [(image, boxes, None, 0)]
     return timed(lambda: predictor.predict_many(items), frames) / batch
 
@@ -434,12 +435,10 @@ def measure_default(args, rows: list[dict], notes: list[str]) -> tuple[str, floa
             progress(f"Predictor, batch {b}, {'with' if fit else 'without'} fit")
             rows.append(row(f"{name}: Predictor.predict_many", b, fit, time_predictor(model, b, args.frames)))
     if args.flip:
-        flipped = copy.copy(net)
-        flipped.cfg = dataclasses.replace(mc, fit_flip=True)
         for b in BATCHES:
             progress(f"Predictor, batch {b}, with fit and the flip test")
             rows.append(row(f"{name} + flip test (model.fit_flip): Predictor.predict_many", b, True,
-                            time_predictor(flipped, b, args.frames)))
+                            time_predictor(net, b, args.frames, flip=True)))
     if not (mc.fit_articulation or mc.fit_pose):
         notes.append("the default config has no test-time fit: with fit = without fit")
     onnx = None

@@ -155,7 +155,7 @@ def main() -> None:
         raise SystemExit(f"{args.data}: no bicycles in split {args.split!r}")
     used = {a["image_id"] for a in anns}
     images = {im["id"]: im for im in doc["images"] if im["id"] in used}
-    kw = {"flip": True} if args.flip else {}
+    kw = {"flip": args.flip or None}  # None: the model's own setting
     pred = Predictor.from_checkpoint(args.model, **kw) if args.model else Predictor.from_pretrained(**kw)
     photos = {i: load_image(os.path.join(args.data, im["file_name"])) for i, im in images.items()}
     Ks = {i: Camera(K=camera_for(p, fov=None if p.focal_35mm else args.fov)[0], width=p.width,

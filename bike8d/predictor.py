@@ -12,7 +12,6 @@ default scaled to the image), and the predictions are in that camera's world fra
 
 from __future__ import annotations
 
-import dataclasses
 import logging
 
 import cv2
@@ -166,10 +165,9 @@ class Predictor:
 
     def __init__(self, model, meta: dict | None = None, device: str | torch.device = "cpu",
                  batch_size: int = 16, flip: bool | None = None):
-        """flip: the flip test (model.fit_flip; None: the checkpoint's setting)."""
-        if flip is not None:
-            model.cfg = dataclasses.replace(model.cfg, fit_flip=bool(flip))
+        """flip: the flip test (None: the model's model.fit_flip)."""
         self.model = model.to(device).eval()
+        self.flip = model.cfg.fit_flip if flip is None else bool(flip)
         self.meta = meta or {}
         self.device = torch.device(device)
         self.batch_size = batch_size
@@ -238,7 +236,7 @@ class Predictor:
                   "box": t(boxes), "size": t([[c.width, c.height] for c in nets])}
         x = {k: v.to(self.device) for k, v in x.items()}
         out = self.model(x["crop"], x["image"], x["box_info"], camera=camera)
-        if self.model.cfg.fit_flip:
+        if self.flip:
             out = flip_forward(self.model, x["crop"], x["image"], x["box_info"], camera, out)
         out = self.model.fit(out, camera["K"], camera["C"], camera["box"], camera["R"])
         preds = to_predictions(out, boxes, [r[3] for r in rows], self.model.cfg.crop_size)

@@ -33,6 +33,7 @@ DOMAINS: dict[str, tuple[float, float]] = {
     "t_z": (-5.0, 2.0),
 }
 PERIODIC = frozenset({"theta_p", "theta_y"})
+PERIODIC_INDEX = [PARAMS.index(p) for p in sorted(PERIODIC)]  # their positions in a pose (..., 8)
 DOMAIN_LOW = np.array([DOMAINS[p][0] for p in PARAMS])
 DOMAIN_HIGH = np.array([DOMAINS[p][1] for p in PARAMS])
 DOMAIN_CENTRE = (DOMAIN_LOW + DOMAIN_HIGH) / 2
@@ -63,8 +64,7 @@ def mirror_pose(pose):
     if isinstance(pose, torch.Tensor):
         sign, turn = pose.new_tensor(sign), pose.new_tensor(turn)
     out = pose * sign + turn
-    periodic = [PARAMS.index(p) for p in sorted(PERIODIC)]
-    out[..., periodic] = wrap_deg(out[..., periodic])
+    out[..., PERIODIC_INDEX] = wrap_deg(out[..., PERIODIC_INDEX])
     return out
 
 

@@ -26,10 +26,9 @@ from bike8d.geometry.camera import mirror_camera
 from bike8d.kinematics.articulation import mirror_canonical
 from bike8d.kinematics.fit import pair_swaps, project_to_crop, swap_pairs
 from bike8d.kinematics.keypoints import FLIP_PERMUTATION
-from bike8d.kinematics.pose import PARAMS, PERIODIC, THETA_P, THETA_Y, mirror_pose, wrap_deg
+from bike8d.kinematics.pose import PERIODIC_INDEX, THETA_P, THETA_Y, mirror_pose, wrap_deg
 
 AGREE_DEG = 60.0  # the two readings' yaws closer than this are averaged
-_PERIODIC = [PARAMS.index(p) for p in sorted(PERIODIC)]
 
 
 def flip_inputs(crop, image, box_info, camera: dict) -> tuple:
@@ -38,7 +37,7 @@ def flip_inputs(crop, image, box_info, camera: dict) -> tuple:
     W = camera["size"][:, 0].to(camera["K"].dtype)
     K, C, R = mirror_camera(camera["K"], camera["C"], camera["R"], W)
     box = camera["box"].clone()
-    box[:, 0] = camera["size"][:, 0].to(box.dtype) - box[:, 0] - box[:, 2]
+    box[:, 0] = W.to(box.dtype) - box[:, 0] - box[:, 2]
     info = box_info.clone()
     info[:, 0] = -info[:, 0]
     return crop.flip(-1), image.flip(-1), info, {**camera, "K": K, "C": C, "R": R, "box": box}
@@ -69,20 +68,18 @@ def combine(model, a: dict, b: dict, camera: dict) -> dict:
     named = model.cfg.keypoint_pairs == "named"
     kb = _unflip_keypoints(b["kp2d"], named)
     out = dict(a)
-    if named:
-        out["kp2d"] = (a["kp2d"] + kb) / 2
-    else:  # identity-free pairs: name b's the way that fits a's, and carry its nearness logits along
+    if not named:  # identity-free pairs: name b's the way that fits a's, and carry its nearness logits along
         swap = pair_swaps(kb, a["kp2d"])  # (B, 2)
         kb = swap_pairs(kb, swap)
-        out["kp2d"] = (a["kp2d"] + kb) / 2
         if "pair_near" in a:
             out["pair_near"] = (a["pair_near"] + torch.where(swap, -b["pair_near"], b["pair_near"])) / 2
+    out["kp2d"] = (a["kp2d"] + kb) / 2
     if "pose" not in a:  # a real batch's outputs: keypoints only
         return out
     canonical = (a["canonical"] + mirror_canonical(b["canonical"])) / 2
     pa, pb = a["pose"], mirror_pose(b["pose"])
     mean = (pa + pb) / 2
-    mean[:, _PERIODIC] = _circular_mean(pa[:, _PERIODIC], pb[:, _PERIODIC])
+    mean[:, PERIODIC_INDEX] = _circular_mean(pa[:, PERIODIC_INDEX], pb[:, PERIODIC_INDEX])
     agree = wrap_deg(pb[:, THETA_Y] - pa[:, THETA_Y]).abs() < AGREE_DEG
     keep_b = _residual(model, canonical, pb, out["kp2d"], camera) < _residual(
         model, canonical, pa, out["kp2d"], camera)
