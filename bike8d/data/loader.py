@@ -28,7 +28,7 @@ from bike8d.data import coco, composite, looks
 from bike8d.data.looks import Looks
 from bike8d.errors import Bike8dError
 from bike8d.geometry.camera import mirror_camera
-from bike8d.geometry.crop import box_info, crop_points, normalise_crop, recrop, warp_crop
+from bike8d.geometry.crop import box_info, crop_points, mirror_box, normalise_crop, recrop, warp_crop
 from bike8d.kinematics.keypoints import FLIP_PERMUTATION, NUM_KEYPOINTS
 
 # OpenCV's own pthreads pool, left at its default (all cores), keeps spinning between calls and slowed the
@@ -131,7 +131,7 @@ def _targets(sample, W: int, H: int, crop_size: int, flip: bool, box: np.ndarray
     K, C, R = (np.asarray(a, np.float64) for a in (sample.K, sample.C, sample.R))
     if flip:
         K, C, R = mirror_camera(K, C, R, W)
-        box[0] = W - box[0] - box[2]
+        box = mirror_box(box, W)
         seen = kp[:, 2] > 0
         kp[seen, 0] = W - kp[seen, 0]
         kp = kp[list(FLIP_PERMUTATION)]

@@ -6,6 +6,7 @@ from bike8d.geometry.crop import (
     crop_matrix,
     crop_points,
     denormalise_crop,
+    mirror_box,
     normalise_crop,
     uncrop_points,
     warp_crop,
@@ -14,6 +15,6 @@ from bike8d.geometry.rotation import axis_angle_matrix, euler_xyz_to_matrix, rot
 
 __all__ = [
     "DEFAULT_C", "DEFAULT_K", "Camera", "axis_angle_matrix", "box_info", "crop_matrix", "crop_points",
-    "denormalise_crop", "depth", "euler_xyz_to_matrix", "inside_image", "normalise_crop", "project",
-    "rotation_angle_deg", "uncrop_points", "warp_crop",
+    "denormalise_crop", "depth", "euler_xyz_to_matrix", "inside_image", "mirror_box", "normalise_crop",
+    "project", "rotation_angle_deg", "uncrop_points", "warp_crop",
 ]

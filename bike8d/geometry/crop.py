@@ -105,6 +105,14 @@ def cell_centres(n: int, dtype=None, device=None) -> torch.Tensor:
     return (2 * torch.arange(n, dtype=dtype, device=device) + 1) / n - 1
 
 
+def mirror_box(box, width):
+    """The box (x, y, w, h) of the image flipped left-right (u -> W - u): x -> W - x - w. Numpy arrays
+    and tensors with leading batch dims (box (..., 4), width (...) or a number); a new array."""
+    out = box.clone() if hasattr(box, "clone") else np.array(box, np.float64)
+    out[..., 0] = width - box[..., 0] - box[..., 2]
+    return out
+
+
 @numpy_compatible
 def box_info(box: torch.Tensor, width: torch.Tensor, height: torch.Tensor) -> torch.Tensor:
     """The 4 box numbers fed to the network (after CLIFF): (..., 4) -> (..., 4).

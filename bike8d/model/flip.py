@@ -23,6 +23,7 @@ from __future__ import annotations
 import torch
 
 from bike8d.geometry.camera import mirror_camera
+from bike8d.geometry.crop import mirror_box
 from bike8d.kinematics.articulation import mirror_canonical
 from bike8d.kinematics.fit import pair_swaps, project_to_crop, swap_pairs
 from bike8d.kinematics.keypoints import FLIP_PERMUTATION
@@ -36,8 +37,7 @@ def flip_inputs(crop, image, box_info, camera: dict) -> tuple:
     centre x negated, the camera mirrored (K, C, R) and its box mirrored in the image."""
     W = camera["size"][:, 0].to(camera["K"].dtype)
     K, C, R = mirror_camera(camera["K"], camera["C"], camera["R"], W)
-    box = camera["box"].clone()
-    box[:, 0] = W.to(box.dtype) - box[:, 0] - box[:, 2]
+    box = mirror_box(camera["box"], W.to(camera["box"].dtype))
     info = box_info.clone()
     info[:, 0] = -info[:, 0]
     return crop.flip(-1), image.flip(-1), info, {**camera, "K": K, "C": C, "R": R, "box": box}

@@ -7,6 +7,7 @@ from bike8d.geometry import (
     crop_matrix,
     crop_points,
     denormalise_crop,
+    mirror_box,
     normalise_crop,
     uncrop_points,
     warp_crop,
@@ -76,3 +77,14 @@ def test_recrop_from_a_context_crop_is_the_direct_crop():
         direct = warp_crop(image, b, 64).astype(float)
         again = recrop(context, ctx, b, 64).astype(float)
         assert np.abs(direct - again)[4:-4, 4:-4].mean() < 2.0  # up to the second resampling
+
+
+def test_mirror_box_holds_the_mirrored_corners_and_keeps_its_input():
+    box = np.array([[30.0, 40.0, 100.0, 60.0], [0.0, 5.0, 640.0, 20.0]])
+    out = mirror_box(box, 640)
+    corners = box[:, 0] + np.array([[0.0], [1.0]]) * box[:, 2]  # (2, B) left and right edges, u
+    np.testing.assert_allclose(np.sort(640 - corners, 0), out[:, 0] + np.array([[0.0], [1.0]]) * out[:, 2])
+    np.testing.assert_array_equal(out[:, 1:], box[:, 1:])
+    assert box[0, 0] == 30.0  # the input is not changed
+    t = torch.tensor(box)
+    np.testing.assert_allclose(mirror_box(mirror_box(t, torch.tensor([640.0, 640.0])), 640).numpy(), box)
