@@ -14,9 +14,12 @@ scaled to the photo), the network seeing the photo as it is or greyed by the seg
   cos heading)? front/rear: for front and rear views, towards or away from the camera (sign of sin)?
 - heading error: |predicted - labelled heading| (wrapped), median over all bicycles and per view.
 - PCK@0.1 / @0.2: share of labelled keypoints (vis > 0) within 0.1 / 0.2 of the bicycle box's longer
-  side, per keypoint, for the pose's keypoints (projected 3D) and for the network's own 2D keypoints.
-Writes OUT/metrics.json, OUT/sheet.png (one tile a bicycle: prediction drawn, labels as white crosses,
-labelled / predicted heading) and prints a markdown table.
+  side, per keypoint, for the pose's keypoints (projected 3D) and for the network's own 2D keypoints;
+  `..._either`: the same with each left/right pair (handles, pedals) scored under its better naming, so
+  a pair found but named the other way round counts (as benchmarks/keypoint_errors.py's "either way").
+Each box kind is scored again on the small bicycles (bicycle box's longer side < SMALL_PX) and on the
+others (`by_size`). Writes OUT/metrics.json, OUT/sheet.png (one tile a bicycle: prediction drawn,
+labels as white crosses, labelled / predicted heading) and prints a markdown table.
 """
 
 from __future__ import annotations
@@ -31,15 +34,28 @@ from PIL import Image, ImageDraw
 from bike8d.atomic import atomic_path, write_json_atomic
 from bike8d.data.coco import ANNOTATIONS
 from bike8d.geometry.camera import Camera, project
-from bike8d.kinematics.keypoints import NAMES
+from bike8d.kinematics.keypoints import FLIP_PAIRS, NAMES
 from bike8d.kinematics.pose import wrap_deg
 from bike8d.photos.draw import MAX_SIDE, overlay
 from bike8d.photos.images import camera_for, load_image
 from bike8d.predictor import Predictor
 
 KINDS = {"cyclist": "bbox", "bicycle": "bbox_bicycle"}
+SMALL_PX = 150  # bicycles whose own box's longer side is under this are "small" (KITTI-like street scenes)
 COMMITTED = os.path.join(os.path.dirname(os.path.abspath(__file__)), "real_dev", "images")
 TILE = 240
+
+
+def either_way_round(uv: np.ndarray, kp: np.ndarray, d: np.ndarray, side_px: float) -> np.ndarray:
+    """Distances d (11,) of points uv to labels kp (11, 3), each left/right pair under the naming that
+    makes its labelled points' summed distance smaller."""
+    out = d.copy()
+    for i, j in FLIP_PAIRS:
+        m = kp[[i, j], 2] > 0
+        swapped = np.linalg.norm(uv[[j, i]] - kp[[i, j], :2], axis=1) / side_px
+        if swapped[m].sum() < d[[i, j]][m].sum():
+            out[[i, j]] = swapped
+    return out
 
 
 def score(preds: list[dict], anns: list[dict], cams: list[Camera]) -> dict:
@@ -61,11 +77,14 @@ def score(preds: list[dict], anns: list[dict], cams: list[Camera]) -> dict:
         "facing_side_correct": [int(np.sum(np.array(cos_ok)[side])), int(side.sum())],
         "front_rear_correct": [int(np.sum(np.array(sin_ok)[fr])), int(fr.sum())],
         "heading_error_median": float(np.median(err)) if len(err) else None,
-        "heading_error_median_by_view": {v: float(np.median(err[views == v])) for v in sorted(set(views))},
+        "heading_error_median_by_view": {
+            str(v): float(np.median(err[views == v])) for v in sorted(set(views))
+        },
         "within_45deg": int((err < 45).sum()),
     }
     for src in ("pose", "net"):
         hits = {t: np.zeros(len(NAMES)) for t in (0.1, 0.2)}
+        either = {t: np.zeros(len(NAMES)) for t in (0.1, 0.2)}
         count = np.zeros(len(NAMES))
         for p, a, cam in zip(preds, anns, cams):
             kp = np.asarray(a["keypoints"], float).reshape(-1, 3)
@@ -76,12 +95,15 @@ def score(preds: list[dict], anns: list[dict], cams: list[Camera]) -> dict:
             )
             side_px = max(a["bbox_bicycle"][2:])
             d = np.linalg.norm(uv - kp[:, :2], axis=1) / side_px
+            de = either_way_round(uv, kp, d, side_px)
             m = kp[:, 2] > 0
             count += m
             for t in hits:
                 hits[t] += m & (d < t)
+                either[t] += m & (de < t)
         for t in hits:
             out[f"pck{t}_{src}"] = float(hits[t].sum() / max(count.sum(), 1))
+            out[f"pck{t}_{src}_either"] = float(either[t].sum() / max(count.sum(), 1))
             out[f"pck{t}_{src}_per_keypoint"] = {
                 n: (float(h / c) if c else None) for n, h, c in zip(NAMES, hits[t], count)
             }
@@ -173,7 +195,13 @@ def main() -> None:
     for kind, field in KINDS.items():
         items = [(seen[a["image_id"]], [a[field]], Ks[a["image_id"]], a["image_id"]) for a in anns]
         preds = [r[0] for r in pred.predict_many(items)]
-        metrics[kind] = score(preds, anns, [Ks[a["image_id"]] for a in anns])
+        cams = [Ks[a["image_id"]] for a in anns]
+        metrics[kind] = score(preds, anns, cams)
+        small = [max(a["bbox_bicycle"][2:]) < SMALL_PX for a in anns]
+        metrics[kind]["by_size"] = {
+            name: score(*(list(np.array(x, dtype=object)[sel]) for x in (preds, anns, cams)))
+            for name, sel in (("small", np.array(small)), ("large", ~np.array(small))) if sel.any()
+        }
         write_json_atomic(os.path.join(args.out, f"predictions_{kind}.json"), preds)
         if kind == "cyclist":
             tiles = [tile(photos[a["image_id"]].rgb, p, Ks[a["image_id"]], a) for p, a in zip(preds, anns)]
@@ -186,21 +214,27 @@ def main() -> None:
     print(f"{len(anns)} bicycles in {len(images)} photos (split {args.split}); model {metrics['model']}\n")
     print(
         "| box | facing side (side, 3/4) | front vs rear | median heading error | within 45° "
-        "| PCK@0.1 pose / net | PCK@0.2 pose / net |"
+        "| PCK@0.1 pose / net | PCK@0.2 pose / net | PCK@0.1 pose / net, pairs either way |"
     )
-    print("|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|")
     for kind in KINDS:
         m = metrics[kind]
         print(
             f"| {kind} | {m['facing_side_correct'][0]}/{m['facing_side_correct'][1]} | "
             f"{m['front_rear_correct'][0]}/{m['front_rear_correct'][1]} | {m['heading_error_median']:.0f}° | "
             f"{m['within_45deg']}/{m['n']} | {100 * m['pck0.1_pose']:.0f} / {100 * m['pck0.1_net']:.0f} % | "
-            f"{100 * m['pck0.2_pose']:.0f} / {100 * m['pck0.2_net']:.0f} % |"
+            f"{100 * m['pck0.2_pose']:.0f} / {100 * m['pck0.2_net']:.0f} % | "
+            f"{100 * m['pck0.1_pose_either']:.0f} / {100 * m['pck0.1_net_either']:.0f} % |"
         )
     print(
         "\nmedian heading error by view (cyclist box):",
         {v: round(e) for v, e in metrics["cyclist"]["heading_error_median_by_view"].items()},
     )
+    for kind in KINDS:
+        print(f"by size ({kind} box; small: bicycle box under {SMALL_PX} px):", {
+            name: f"n {m['n']}, heading {m['heading_error_median']:.0f}°, PCK@0.1 "
+                  f"{100 * m['pck0.1_pose']:.0f} / {100 * m['pck0.1_net']:.0f} %"
+            for name, m in metrics[kind]["by_size"].items()})
     print(f"wrote {args.out}/metrics.json, {args.out}/sheet.png")
 
 

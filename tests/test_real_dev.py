@@ -109,3 +109,18 @@ def test_benchmark_scoring_known_values(bench):
     assert m["heading_error_median"] == pytest.approx(105.0)  # median of 180 and 30
     # 15 px off: within 0.1 of a 200 px side, not of a 100 px side; within 0.2 of both
     assert m["pck0.1_net"] == pytest.approx(0.5) and m["pck0.2_net"] == pytest.approx(1.0)
+
+
+def test_benchmark_scores_pairs_either_way_round(bench):
+    labels = np.array([[10.0 * k, 50.0, 2] for k in range(11)])
+    pred = labels[:, :2].copy()
+    pred[[0, 1]] = pred[[1, 0]]  # the handles found, named the other way round
+    pred[5] = [500.0, 500.0]  # one pedal far off: its pair stays as named
+    ann = {"heading_deg": 0, "view": "side", "keypoints": labels.ravel().tolist(),
+           "bbox_bicycle": [0, 0, 100, 60]}
+    p = {"heading_deg": 0, "keypoints_2d": pred.tolist(), "keypoints_3d": [[0, 0, 0]] * 11}
+    from bike8d.geometry.camera import Camera
+
+    m = bench.score([p], [ann], [Camera(K=np.eye(3))])
+    assert m["pck0.1_net"] == pytest.approx(8 / 11)  # both handles (10 px apart: 0.1 side) and a pedal off
+    assert m["pck0.1_net_either"] == pytest.approx(10 / 11)  # the handles count, the far pedal does not
