@@ -270,6 +270,11 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument(
         "--set", action="append", default=[], metavar="KEY=VALUE", help="override a model.fit_* field"
     )
+    s.add_argument(
+        "--backgrounds", default="checkpoint", metavar="checkpoint|procedural|DIR",
+        help="behind the renders: the checkpoint's train.backgrounds photos (default; procedural scenes when "
+        "it has none), procedural scenes (the same for every checkpoint), or this folder's photos",
+    )
     s.set_defaults(fn=_evaluate)
 
     s = sub.add_parser("eval", help="score predictions.json against annotations.json (SPEC §7)")

@@ -132,11 +132,14 @@ def evaluate_checkpoint(
     device: str = "cpu",
     fit: list[str] | None = None,
     overrides: list[str] = (),
+    backgrounds: str = "checkpoint",
 ) -> dict:
     """Predict `split` ("all": every sample) of dataset `data` with `checkpoint` (file or run folder); write
     OUT/predictions.json
     and OUT/metrics.json (SPEC §6, §7). `fit`: the angles to re-fit to the 2D keypoints (overrides the
     checkpoint's model.fit_articulation, and "pose" its model.fit_pose; [] for the network's own).
+    `backgrounds` behind the renders: "checkpoint" (its train.backgrounds photos, else procedural scenes),
+    "procedural" (the same scenes for every checkpoint), or a folder of photos; seeded per sample.
     Returns the metrics."""
     model, meta = load_model(checkpoint, device)
     model.cfg = inference_overrides(model.cfg, list(overrides))
@@ -147,11 +150,12 @@ def evaluate_checkpoint(
     train_cfg = meta["config"].get("train", {})
     ds, samples = load_split(data, None if split == "all" else split, synthetic=False)
     synthetic = ds.has_3d
+    folder = {"checkpoint": train_cfg.get("backgrounds"), "procedural": None}.get(backgrounds, backgrounds)
     dataset = eval_dataset(
         samples,
         data,
         model.cfg,
-        train_cfg.get("backgrounds"),
+        folder,
         synthetic,
         train_cfg.get("background_scale", 1.0),
     )
@@ -174,7 +178,8 @@ def parse_fit(text: str | None) -> list[str] | None:
 
 def evaluate_from_cli(args) -> None:
     m = evaluate_checkpoint(
-        args.checkpoint, args.data, args.out, split=args.split, fit=parse_fit(args.fit), overrides=args.set
+        args.checkpoint, args.data, args.out, split=args.split, fit=parse_fit(args.fit), overrides=args.set,
+        backgrounds=args.backgrounds,
     )
     mae = m.get("mae", {})
     print(f"n={m.get('n')} " + " ".join(f"{k}={v:.3g}" for k, v in mae.items() if isinstance(v, float)))

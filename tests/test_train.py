@@ -474,3 +474,26 @@ def test_intermediate_validation_on_the_first_val_max_samples(full_run, sets):
            "annotations": [a for a in gt["annotations"] if a["image_id"] in ids]}
     assert part["mae"] == pytest.approx(compute_metrics(sub, preds[:2], "val")["mae"])
     assert part["ar3d"] == pytest.approx(compute_metrics(sub, preds[:2], "val")["ar3d"])
+
+
+def test_evaluate_backgrounds_choice(full_run, sets, tmp_path):
+    """--backgrounds: the checkpoint's (none here: procedural), procedural, or a folder of photos; seeded
+    per sample, so a folder gives the same predictions twice and others than the procedural scenes."""
+    synth, _ = sets
+    run, _, _ = full_run
+
+    def preds(name, bg):
+        evaluate_checkpoint(run, synth, tmp_path / name, backgrounds=bg)
+        return json.loads((tmp_path / name / "predictions.json").read_text())
+
+    default, procedural = preds("default", "checkpoint"), preds("procedural", "procedural")
+    assert default == procedural  # the checkpoint trained on procedural scenes
+    photos = tmp_path / "photos"
+    photos.mkdir()
+    rng = np.random.default_rng(0)
+    for k in range(2):
+        Image.fromarray(rng.integers(0, 255, (64, 80, 3), dtype=np.uint8)).save(photos / f"{k}.png")
+    a, b = preds("photos_a", str(photos)), preds("photos_b", str(photos))
+    assert a == b and a != procedural
+    with pytest.raises(Bike8dError, match="no_such_folder"):
+        evaluate_checkpoint(run, synth, tmp_path / "x", backgrounds=str(tmp_path / "no_such_folder"))
