@@ -10,12 +10,12 @@ BG: `python scripts/backgrounds.py --out BG`; LOOKS (row `appearance`): DATA's f
 random appearance (`bike8d synth --out LOOKS --num 5000 --seed 11 --rider-fraction 0.3 --appearance
 random`: the poses, cameras and splits of DATA's first 5,000 frames). Every row fine-tunes
 `configs/photo.yaml`'s network from the shipped model (or --init) for --steps steps at a constant lr 1e-4
-with every lever off but its own (`control`: none, to separate the lever from the extra steps), then
-runs `bike8d evaluate` on DATA's validation split and `benchmarks/real_photos.py` on DEV's held-out part
-(rows `control` and `mask` also with the segmenter). Row `appearance` trains on LOOKS and is scored on
-DATA like the others. Rows already done (OUT/ROW/done) are skipped: the job is resumable. Prints the
-markdown table (synthetic MAE and ADD, real-photo facing, front/rear, median heading, PCK@0.1, both box
-kinds, training seconds) and writes OUT/table.md.
+with every lever off but its own (`control`: none, to separate the lever from the extra steps), then runs
+`bike8d evaluate` on DATA's validation split (procedural backgrounds for every row) and
+`benchmarks/real_photos.py` on DEV's held-out part (rows `control` and `mask` also with the segmenter).
+Row `appearance` trains on LOOKS and is scored on DATA like the others. Rows already done (OUT/ROW/done)
+are skipped: the job is resumable. Prints the markdown table (synthetic MAE and ADD, real-photo facing,
+front/rear, median heading, PCK@0.1, both box kinds, training seconds) and writes OUT/table.md.
 """
 
 from __future__ import annotations
@@ -83,7 +83,7 @@ def do_row(name: str, args) -> None:
     seconds = time.perf_counter() - t0
     ckpt = str(out / "run" / "last.safetensors")
     run([sys.executable, "-m", "bike8d.cli", "evaluate", "--checkpoint", ckpt, "--data", args.data,
-         "--out", str(out / "syn")], out / "eval.log")
+         "--backgrounds", "procedural", "--out", str(out / "syn")], out / "eval.log")  # every row alike
     bench = [sys.executable, str(HERE / "real_photos.py"), "--data", args.dev, "--model", ckpt]
     run(bench + ["--out", str(out / "real")], out / "real.log")
     if args.segmenter and name in WITH_SEGMENTER:
