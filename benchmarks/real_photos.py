@@ -197,10 +197,12 @@ def main() -> None:
         preds = [r[0] for r in pred.predict_many(items)]
         cams = [Ks[a["image_id"]] for a in anns]
         metrics[kind] = score(preds, anns, cams)
-        small = [max(a["bbox_bicycle"][2:]) < SMALL_PX for a in anns]
+        groups = {"small": [], "large": []}
+        for i, a in enumerate(anns):
+            groups["small" if max(a["bbox_bicycle"][2:]) < SMALL_PX else "large"].append(i)
         metrics[kind]["by_size"] = {
-            name: score(*(list(np.array(x, dtype=object)[sel]) for x in (preds, anns, cams)))
-            for name, sel in (("small", np.array(small)), ("large", ~np.array(small))) if sel.any()
+            name: score([preds[i] for i in idx], [anns[i] for i in idx], [cams[i] for i in idx])
+            for name, idx in groups.items() if idx
         }
         write_json_atomic(os.path.join(args.out, f"predictions_{kind}.json"), preds)
         if kind == "cyclist":
