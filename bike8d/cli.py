@@ -184,6 +184,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="catalogue: the assets' own materials (default); random: every material and the "
                         "lights' exposure and white balance redrawn per frame, geometry unchanged "
                         "(docs/data.md)")
+    s.add_argument("--random-appearance-fraction", type=float, default=1.0,
+                   help="with --appearance random: the fraction of frames redrawn, the rest keep the "
+                        "catalogue's look (default 1)")
     s.add_argument("--workers", type=int, default=1, help="rendering processes")
     s.add_argument("--shard", default=None, help="I/N: render only shard I of N (merge later)")
     s.add_argument("--split-by", choices=["random", "bike"], default="random")

@@ -20,7 +20,9 @@ paper's camera). Each image records its `camera {K, C, R}` (SPEC §5).
 
 Appearance: `--appearance random` redraws every material (colour, finish, procedural pattern) and the
 lights' exposure and white balance per frame (render.appearance), from a second RNG stream of (seed, i):
-poses, cameras, splits and annotations are the same as with the catalogue's look.
+poses, cameras, splits and annotations are the same as with the catalogue's look. With
+`--random-appearance-fraction F` only that fraction of the frames is redrawn (a draw of a third stream,
+so the redrawn frames are those of `--appearance random` itself) and the rest keep the catalogue's look.
 
 Speed: a frame is rendered on the main thread while a writer thread encodes the previous frame's PNG
 and writes its files (zlib and the file system release the GIL), and only the pixels around the
@@ -73,6 +75,7 @@ WRITE_QUEUE = 2  # frames rendered but not yet stored, at most
 CAMERAS = ("spec", "random")
 APPEARANCES = ("catalogue", "random")  # random: render.appearance, from its own RNG stream
 APPEARANCE_STREAM = 1  # frame_rng(seed, index, stream): the appearance's draws leave the frame's alone
+LOOK_CHOICE_STREAM = 2  # with random_appearance_fraction < 1: whether frame i is redrawn
 PRESETS = ("paper", "wild")
 # --preset wild: cyclists and bare bicycles through random cameras, a fifth through the paper's camera
 # (so the fixed-camera benchmarks stay in the training distribution).
@@ -99,6 +102,7 @@ class SynthConfig:
     camera: str = "spec"  # "spec" (the paper's camera) or "random" (data.cameras)
     random_camera_fraction: float = 1.0  # with camera "random": the fraction of frames drawn so
     appearance: str = "catalogue"  # "catalogue" (the assets' own materials) or "random" (APPEARANCES)
+    random_appearance_fraction: float = 1.0  # with appearance "random": the fraction of frames redrawn
     overwrite: bool = False  # replace a foreign/different output folder (bike8d files only)
     merge: bool = False  # only assemble annotations.json from the frames present
     samples: int = 4  # MSAA samples
@@ -125,6 +129,7 @@ class SynthConfig:
                   random_bikes=args.random_bikes, size=args.size, workers=args.workers, shard=shard,
                   split_by=args.split_by, val_fraction=args.val_fraction, preset=args.preset,
                   appearance=args.appearance, overwrite=args.overwrite,
+                  random_appearance_fraction=args.random_appearance_fraction,
                   merge=args.merge, **{**extra, **given})
         cfg.validate()
         return cfg
@@ -155,6 +160,11 @@ class SynthConfig:
         if not 0.0 <= self.random_camera_fraction <= 1.0:
             raise Bike8dError(
                 f"--random-camera-fraction: must be in [0, 1], got {self.random_camera_fraction}")
+        if not 0.0 <= self.random_appearance_fraction <= 1.0:
+            raise Bike8dError(
+                f"--random-appearance-fraction: must be in [0, 1], got {self.random_appearance_fraction}")
+        if self.random_appearance_fraction != 1.0 and self.appearance != "random":
+            raise Bike8dError("--random-appearance-fraction needs --appearance random")
         if self.preset == "paper" and self.camera != "spec":
             raise Bike8dError("--preset paper renders through the paper's camera; leave out --camera")
 
@@ -180,6 +190,8 @@ class SynthConfig:
             "preset_groups": list(plan) if plan else None,
             **(camera if self.camera != "spec" else {}),
             **({"appearance": self.appearance} if self.appearance != "catalogue" else {}),
+            **({"random_appearance_fraction": float(self.random_appearance_fraction)}
+               if self.random_appearance_fraction != 1.0 else {}),
         }
 
 
@@ -351,6 +363,14 @@ def _random_camera(plan: FramePlan, content: dict) -> bool:
     return bool(plan.rng.random() < content["random_camera_fraction"])
 
 
+def _random_appearance(content: dict, index: int) -> bool:
+    """Whether frame `index` gets a random look (a draw of its own stream, only for a fraction < 1)."""
+    if content.get("appearance", "catalogue") != "random":
+        return False
+    fraction = content.get("random_appearance_fraction", 1.0)
+    return fraction >= 1.0 or bool(frame_rng(content["seed"], index, LOOK_CHOICE_STREAM).random() < fraction)
+
+
 def render_frame(scene, content: dict, index: int) -> tuple[dict, dict, np.ndarray]:
     """Render frame `index`: (COCO image entry, annotation entry, RGBA (H, W, 4) uint8)."""
     from bike8d.render.lighting import sample_lighting
@@ -360,7 +380,7 @@ def render_frame(scene, content: dict, index: int) -> tuple[dict, dict, np.ndarr
     rider = load_rider(plan.rider) if plan.rider else None
     lighting = sample_lighting(plan.rng)
     looks = None
-    if content.get("appearance", "catalogue") == "random":
+    if _random_appearance(content, index):
         from bike8d.render.appearance import RandomLooks, random_lighting
 
         arng = frame_rng(content["seed"], index, APPEARANCE_STREAM)

@@ -233,9 +233,33 @@ def test_random_appearance_changes_pixels_not_annotations(reference, tmp_path):
     assert all(np.array_equal(x, y) for x, y in zip(_pixels(again), _pixels(out)))
 
 
+def test_random_appearance_fraction_mixes_the_two_looks(reference, tmp_path):
+    looks = tmp_path / "looks"
+    synthesize(_cfg(looks, appearance="random"))
+    out = tmp_path / "mix"
+    synthesize(_cfg(out, appearance="random", random_appearance_fraction=0.5, num=NUM))
+    assert _annotations(out)["annotations"] == _annotations(reference)["annotations"]
+    redrawn = [synth._random_appearance(json.load(open(out / "synth.json")), i) for i in range(NUM)]
+    assert 0 < sum(redrawn) < NUM  # both looks among the frames (seed 3)
+    for r, new, cat, rand in zip(redrawn, _pixels(out), _pixels(reference), _pixels(looks)):
+        assert np.array_equal(new, rand if r else cat)  # each frame exactly one of the two looks
+    content = json.load(open(out / "synth.json"))
+    assert content["random_appearance_fraction"] == 0.5
+    assert "random_appearance_fraction" not in json.load(open(looks / "synth.json"))  # old folders resume
+    many = {"appearance": "random", "random_appearance_fraction": 0.3, "seed": 3}
+    share = np.mean([synth._random_appearance(many, i) for i in range(4000)])
+    assert abs(share - 0.3) < 0.03
+
+
 def test_appearance_option(tmp_path):
     argv = ["synth", "--out", str(tmp_path / "a"), "--num", "2", "--appearance", "random"]
     args = build_parser().parse_args(argv)
     assert SynthConfig.from_cli(args).appearance == "random"
     with pytest.raises(Bike8dError, match="--appearance"):
         SynthConfig(out="x", num=1, appearance="glossy").validate()
+    args = build_parser().parse_args(argv + ["--random-appearance-fraction", "0.25"])
+    assert SynthConfig.from_cli(args).random_appearance_fraction == 0.25
+    with pytest.raises(Bike8dError, match="--random-appearance-fraction: must be in"):
+        SynthConfig(out="x", num=1, appearance="random", random_appearance_fraction=1.5).validate()
+    with pytest.raises(Bike8dError, match="needs --appearance random"):
+        SynthConfig(out="x", num=1, random_appearance_fraction=0.5).validate()
