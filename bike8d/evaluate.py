@@ -16,7 +16,6 @@ from bike8d.errors import Bike8dError
 from bike8d.geometry.camera import Camera
 from bike8d.losses import LossConfig, compute_losses
 from bike8d.model.checkpoint import load_model
-from bike8d.model.flip import flip_forward
 from bike8d.predictor import carry_to_camera, spec_cameras, to_predictions
 
 log = logging.getLogger(__name__)
@@ -67,11 +66,9 @@ def predict(
         # a fixed-camera network works in the SPEC camera and its answer is carried into each image's
         cams = batch if model.cfg.camera_aware else spec_cameras(batch)
         crop, image = batch["crop"].to(memory_format=mf), batch["image"].to(memory_format=mf)
-        out = model(crop, image, batch["box_info"], camera=cams)
-        samples = [dataset.samples[int(i)] for i in batch["index"]]
         # the flip test reads the mirrored crop too; the losses stay those of the input as it is
-        seen = flip_forward(model, crop, image, batch["box_info"], cams, out) if model.cfg.fit_flip else out
-        fitted = model.fit(seen, cams["K"], cams["C"], batch["box"], cams["R"])
+        out, fitted = model.read(crop, image, batch["box_info"], cams, batch["box"], model.cfg.fit_flip)
+        samples = [dataset.samples[int(i)] for i in batch["index"]]
         new = to_predictions(fitted, [s.bbox for s in samples], [s.image_id for s in samples],
                              model.cfg.crop_size)
         if not model.cfg.camera_aware:

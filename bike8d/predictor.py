@@ -25,7 +25,6 @@ from bike8d.geometry.rotation import euler_xyz_from_matrix, euler_xyz_to_matrix
 from bike8d.kinematics.articulation import heading, heading_deg, repose
 from bike8d.kinematics.pose import ROTATION, TRANSLATION, pose_from_dict, pose_to_dict
 from bike8d.model.checkpoint import default_weights, load_model
-from bike8d.model.flip import flip_forward
 
 log = logging.getLogger(__name__)
 cv2.setNumThreads(1)  # OpenCV's spinning thread pool slows torch down badly on few cores (see data/loader.py)
@@ -235,10 +234,7 @@ class Predictor:
         camera = {"K": t([c.K for c in nets]), "C": t([c.C for c in nets]), "R": t([c.R for c in nets]),
                   "box": t(boxes), "size": t([[c.width, c.height] for c in nets])}
         x = {k: v.to(self.device) for k, v in x.items()}
-        out = self.model(x["crop"], x["image"], x["box_info"], camera=camera)
-        if self.flip:
-            out = flip_forward(self.model, x["crop"], x["image"], x["box_info"], camera, out)
-        out = self.model.fit(out, camera["K"], camera["C"], camera["box"], camera["R"])
+        _, out = self.model.read(x["crop"], x["image"], x["box_info"], camera, camera["box"], self.flip)
         preds = to_predictions(out, boxes, [r[3] for r in rows], self.model.cfg.crop_size)
         kc = out["canonical"].double().cpu().numpy()
         for p, k, cam, net in zip(preds, kc, cams, nets):

@@ -67,6 +67,7 @@ from bike8d.kinematics.pose import (
 from bike8d.model.blocks import Adaptor, HeatmapKeypointDecoder, KeypointDecoder, MidStage, mlp
 from bike8d.model.config import NetworkConfig
 from bike8d.model.encoders import ENCODERS, Encoder
+from bike8d.model.flip import flip_forward
 
 BOX_INFO_DIM = 4
 KEYPOINT_HEADS = ("tokens", "heatmap")
@@ -253,6 +254,15 @@ class Bike8dNet(nn.Module):
         )
         return out
 
+
+    def read(self, crop, image, box_info, camera: dict, box: torch.Tensor, flip: bool = False
+             ) -> tuple[dict, dict]:
+        """What inference does with a batch: the forward, with `flip` the flip test (model.flip), then
+        the test-time fit (`fit`). camera: the CAMERA_KEYS dict the network works in; box (B, 4) COCO.
+        Returns (the forward's output as it is, for the losses; the fitted answer)."""
+        out = self(crop, image, box_info, camera=camera)
+        seen = flip_forward(self, crop, image, box_info, camera, out) if flip else out
+        return out, self.fit(seen, camera["K"], camera["C"], box, camera["R"])
 
     def fit(self, out: dict, K: torch.Tensor, C: torch.Tensor, box: torch.Tensor,
             R: torch.Tensor | None = None) -> dict:
