@@ -3,6 +3,7 @@
     python scripts/real_dev.py --out DEV            # the dev set as a SPEC §5 folder
     python benchmarks/real_photos.py --data DEV [--model CKPT_OR_RUN] [--fov DEG] [--segmenter ONNX]
         [--masks DIR] [--split val|train|all] --out OUT
+    python benchmarks/real_photos.py --compare OUT_A OUT_B     # is A better than B? (paired bootstrap)
 
 Scored on the dev set's held-out part (`split` "val" in labels.json) unless --split says otherwise: the
 "train" part is what `bike8d train --real DEV` may learn from, so its photos are never benchmarked.
@@ -20,6 +21,13 @@ scaled to the photo), the network seeing the photo as it is or greyed by the seg
 Each box kind is scored again on the small bicycles (bicycle box's longer side < SMALL_PX) and on the
 others (`by_size`). Writes OUT/metrics.json, OUT/sheet.png (one tile a bicycle: prediction drawn,
 labels as white crosses, labelled / predicted heading) and prints a markdown table.
+
+The held-out part is small (27 bicycles: one bicycle moves front/rear by 9 points), so metrics.json also
+keeps each bicycle's numbers (`per_bicycle`) and 90 % bootstrap intervals (`ci90`: the bicycles
+resampled with replacement, BOOTSTRAP draws, seeded) of the median heading error and the PCK@0.1s.
+`--compare OUT_A OUT_B` reads two such outputs of the same bicycles and gives, per box kind, A − B
+with a paired interval (the same resampled bicycles for both models) and how often A came out ahead:
+whether a difference between two models is larger than the choice of photos.
 """
 
 from __future__ import annotations
@@ -44,6 +52,9 @@ KINDS = {"cyclist": "bbox", "bicycle": "bbox_bicycle"}
 SMALL_PX = 150  # bicycles whose own box's longer side is under this are "small" (KITTI-like street scenes)
 COMMITTED = os.path.join(os.path.dirname(os.path.abspath(__file__)), "real_dev", "images")
 TILE = 240
+BOOTSTRAP = 2000  # resamples of the bicycles for the intervals
+INTERVAL = (5.0, 95.0)  # percentiles: a 90 % interval
+PAIRED = ("heading_error_median", "pck0.1_pose", "pck0.1_net", "pck0.1_pose_either", "pck0.1_net_either")
 
 
 def either_way_round(uv: np.ndarray, kp: np.ndarray, d: np.ndarray, side_px: float) -> np.ndarray:
@@ -82,10 +93,13 @@ def score(preds: list[dict], anns: list[dict], cams: list[Camera]) -> dict:
         },
         "within_45deg": int((err < 45).sum()),
     }
+    per = {"id": [a.get("id") for a in anns], "heading_error": err.tolist(),
+           "labelled": [int((np.asarray(a["keypoints"]).reshape(-1, 3)[:, 2] > 0).sum()) for a in anns]}
     for src in ("pose", "net"):
         hits = {t: np.zeros(len(NAMES)) for t in (0.1, 0.2)}
         either = {t: np.zeros(len(NAMES)) for t in (0.1, 0.2)}
         count = np.zeros(len(NAMES))
+        per.update({f"pck0.1_{src}": [], f"pck0.1_{src}_either": []})  # labelled keypoints within 0.1
         for p, a, cam in zip(preds, anns, cams):
             kp = np.asarray(a["keypoints"], float).reshape(-1, 3)
             uv = (
@@ -101,13 +115,83 @@ def score(preds: list[dict], anns: list[dict], cams: list[Camera]) -> dict:
             for t in hits:
                 hits[t] += m & (d < t)
                 either[t] += m & (de < t)
+            per[f"pck0.1_{src}"].append(int((m & (d < 0.1)).sum()))
+            per[f"pck0.1_{src}_either"].append(int((m & (de < 0.1)).sum()))
         for t in hits:
             out[f"pck{t}_{src}"] = float(hits[t].sum() / max(count.sum(), 1))
             out[f"pck{t}_{src}_either"] = float(either[t].sum() / max(count.sum(), 1))
             out[f"pck{t}_{src}_per_keypoint"] = {
                 n: (float(h / c) if c else None) for n, h, c in zip(NAMES, hits[t], count)
             }
+    out["per_bicycle"] = per
+    out["ci90"] = intervals(per)
     return out
+
+
+def _statistics(per: dict, idx: np.ndarray) -> dict[str, np.ndarray]:
+    """The PAIRED statistics of each resample idx (draws, n) of the bicycles (per: score's per_bicycle)."""
+    labelled = np.asarray(per["labelled"], float)[idx].sum(axis=1)
+    out = {"heading_error_median": np.median(np.asarray(per["heading_error"])[idx], axis=1)}
+    for key in PAIRED[1:]:
+        out[key] = np.asarray(per[key], float)[idx].sum(axis=1) / np.maximum(labelled, 1)
+    return out
+
+
+def _resamples(n: int, draws: int, seed: int) -> np.ndarray:
+    return np.random.default_rng(seed).integers(0, n, (draws, n))
+
+
+def intervals(per: dict, draws: int = BOOTSTRAP, seed: int = 0) -> dict[str, list[float]]:
+    """90 % bootstrap intervals of the PAIRED statistics, the bicycles resampled."""
+    n = len(per["heading_error"])
+    if n == 0:
+        return {}
+    stats = _statistics(per, _resamples(n, draws, seed))
+    return {k: [float(x) for x in np.percentile(v, INTERVAL)] for k, v in stats.items()}
+
+
+def paired(per_a: dict, per_b: dict, draws: int = BOOTSTRAP, seed: int = 0) -> dict[str, dict]:
+    """A - B for each PAIRED statistic on the same bicycles: the difference, its 90 % paired bootstrap
+    interval (one resample for both models), and the share of resamples in which A is better (a lower
+    heading error, a higher PCK)."""
+    if per_a["id"] != per_b["id"]:
+        raise SystemExit("--compare: the two outputs score different bicycles (another --split or dev set)")
+    idx = _resamples(len(per_a["id"]), draws, seed)
+    full = np.arange(len(per_a["id"]))[None]
+    sa, sb, fa, fb = _statistics(per_a, idx), _statistics(per_b, idx), _statistics(per_a, full), _statistics(
+        per_b, full)
+    out = {}
+    for k in PAIRED:
+        d = sa[k] - sb[k]
+        better = d < 0 if k == "heading_error_median" else d > 0
+        out[k] = {"difference": float(fa[k][0] - fb[k][0]),
+                  "ci90": [float(x) for x in np.percentile(d, INTERVAL)],
+                  "a_better": float(better.mean())}
+    return out
+
+
+def compare(out_a: str, out_b: str) -> None:
+    """Print A - B per box kind from two outputs' metrics.json (`paired`)."""
+    ms = []
+    for out in (out_a, out_b):
+        path = os.path.join(out, "metrics.json")
+        m = json.load(open(path))
+        if "per_bicycle" not in m.get("cyclist", {}):
+            raise SystemExit(f"{path}: no per_bicycle records (written by an older version: run it again)")
+        ms.append(m)
+    print(f"A = {out_a} ({ms[0]['model']}), B = {out_b} ({ms[1]['model']}); {ms[0]['cyclist']['n']} "
+          f"bicycles; 90 % paired bootstrap intervals, {BOOTSTRAP} resamples\n")
+    print("| box | statistic | A | B | A − B | 90 % interval | A better in |")
+    print("|---|---|---|---|---|---|---|")
+    for kind in KINDS:
+        res = paired(ms[0][kind]["per_bicycle"], ms[1][kind]["per_bicycle"])
+        for k, r in res.items():
+            deg = k == "heading_error_median"
+            f = (lambda x: f"{x:.0f}°") if deg else (lambda x: f"{100 * x:.0f} %")
+            g = (lambda x: f"{x:+.0f}°") if deg else (lambda x: f"{100 * x:+.0f}")
+            lo, hi = r["ci90"]
+            print(f"| {kind} | {k} | {f(ms[0][kind][k])} | {f(ms[1][kind][k])} | {g(r['difference'])} | "
+                  f"{g(lo)} to {g(hi)} | {100 * r['a_better']:.0f} % |")
 
 
 def tile(rgb, pred, cam: Camera, ann) -> Image.Image:
@@ -154,9 +238,11 @@ def cached_mask(seg, rgb: np.ndarray, folder: str | None, name: str) -> np.ndarr
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--data", required=True, help="the dev set folder (scripts/real_dev.py --out)")
+    ap.add_argument("--data", help="the dev set folder (scripts/real_dev.py --out)")
     ap.add_argument("--model", default=None, help="checkpoint or run folder (default: the shipped model)")
-    ap.add_argument("--out", required=True)
+    ap.add_argument("--out")
+    ap.add_argument("--compare", nargs=2, metavar=("OUT_A", "OUT_B"),
+                    help="only compare two earlier outputs of the same bicycles (paired bootstrap)")
     ap.add_argument("--fov", type=float, default=None,
                     help="horizontal field of view (deg) of photos without EXIF (default: SPEC camera's)")
     ap.add_argument("--segmenter", default=None, help="grey the background with this IS-Net ONNX first")
@@ -168,6 +254,10 @@ def main() -> None:
     ap.add_argument("--committed-only", action="store_true",
                     help="only the photos committed in benchmarks/real_dev/images (a sheet to publish)")
     args = ap.parse_args()
+    if args.compare:
+        return compare(*args.compare)
+    if not (args.data and args.out):
+        ap.error("--data and --out are required (or --compare OUT_A OUT_B)")
     doc = json.load(open(os.path.join(args.data, ANNOTATIONS)))
     anns = [a for a in doc["annotations"] if args.split == "all" or a.get("split", "val") == args.split]
     if args.committed_only:
@@ -215,7 +305,7 @@ def main() -> None:
     sheet.save(os.path.join(args.out, "sheet.png"))
     print(f"{len(anns)} bicycles in {len(images)} photos (split {args.split}); model {metrics['model']}\n")
     print(
-        "| box | facing side (side, 3/4) | front vs rear | median heading error | within 45° "
+        "| box | facing side (side, 3/4) | front vs rear | median heading error (90 % interval) | within 45° "
         "| PCK@0.1 pose / net | PCK@0.2 pose / net | PCK@0.1 pose / net, pairs either way |"
     )
     print("|---|---|---|---|---|---|---|---|")
@@ -223,7 +313,8 @@ def main() -> None:
         m = metrics[kind]
         print(
             f"| {kind} | {m['facing_side_correct'][0]}/{m['facing_side_correct'][1]} | "
-            f"{m['front_rear_correct'][0]}/{m['front_rear_correct'][1]} | {m['heading_error_median']:.0f}° | "
+            f"{m['front_rear_correct'][0]}/{m['front_rear_correct'][1]} | {m['heading_error_median']:.0f}° "
+            f"({m['ci90']['heading_error_median'][0]:.0f}–{m['ci90']['heading_error_median'][1]:.0f}) | "
             f"{m['within_45deg']}/{m['n']} | {100 * m['pck0.1_pose']:.0f} / {100 * m['pck0.1_net']:.0f} % | "
             f"{100 * m['pck0.2_pose']:.0f} / {100 * m['pck0.2_net']:.0f} % | "
             f"{100 * m['pck0.1_pose_either']:.0f} / {100 * m['pck0.1_net_either']:.0f} % |"

@@ -124,3 +124,40 @@ def test_benchmark_scores_pairs_either_way_round(bench):
     m = bench.score([p], [ann], [Camera(K=np.eye(3))])
     assert m["pck0.1_net"] == pytest.approx(8 / 11)  # both handles (10 px apart: 0.1 side) and a pedal off
     assert m["pck0.1_net_either"] == pytest.approx(10 / 11)  # the handles count, the far pedal does not
+
+
+def _per(errors, hits, labelled=11):
+    n = len(errors)
+    return {"id": list(range(n)), "heading_error": list(errors), "labelled": [labelled] * n,
+            **{k: list(hits) for k in ("pck0.1_pose", "pck0.1_net", "pck0.1_pose_either",
+                                       "pck0.1_net_either")}}
+
+
+def test_benchmark_intervals_bracket_the_estimate(bench):
+    rng = np.random.default_rng(1)
+    per = _per(rng.uniform(0, 180, 27), rng.integers(0, 12, 27))
+    ci = bench.intervals(per)
+    median = float(np.median(per["heading_error"]))
+    pck = sum(per["pck0.1_net"]) / (11 * 27)
+    assert ci["heading_error_median"][0] <= median <= ci["heading_error_median"][1]
+    assert ci["pck0.1_net"][0] <= pck <= ci["pck0.1_net"][1]
+    assert ci["heading_error_median"][1] - ci["heading_error_median"][0] > 5  # 27 spread-out errors: wide
+    flat = bench.intervals(_per([20.0] * 27, [5] * 27))
+    assert flat["heading_error_median"] == [20.0, 20.0] and flat["pck0.1_pose"] == pytest.approx([5 / 11] * 2)
+
+
+def test_benchmark_paired_comparison_known_values(bench):
+    rng = np.random.default_rng(2)
+    errors, hits = rng.uniform(0, 180, 27), rng.integers(0, 11, 27)
+    b = _per(errors, hits)
+    same = bench.paired(b, b)
+    assert same["heading_error_median"] == {"difference": 0.0, "ci90": [0.0, 0.0], "a_better": 0.0}
+    # A: every bicycle 10 deg better and one more keypoint within 0.1: a sure gain on any resample
+    a = _per(errors - 10, hits + 1)
+    res = bench.paired(a, b)
+    assert res["heading_error_median"]["difference"] == pytest.approx(-10.0)
+    assert res["heading_error_median"]["ci90"] == pytest.approx([-10.0, -10.0])
+    assert res["heading_error_median"]["a_better"] == 1.0
+    assert res["pck0.1_net"]["difference"] == pytest.approx(1 / 11) and res["pck0.1_net"]["a_better"] == 1.0
+    with pytest.raises(SystemExit, match="different bicycles"):
+        bench.paired(_per(errors[:26], hits[:26]), b)
