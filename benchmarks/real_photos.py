@@ -41,6 +41,7 @@ from PIL import Image, ImageDraw
 
 from bike8d.atomic import atomic_path, write_json_atomic
 from bike8d.data.coco import ANNOTATIONS
+from bike8d.evaluate import inference_overrides
 from bike8d.geometry.camera import Camera, project
 from bike8d.kinematics.keypoints import FLIP_PAIRS, NAMES
 from bike8d.kinematics.pose import wrap_deg
@@ -251,6 +252,8 @@ def main() -> None:
     ap.add_argument("--split", default="val", choices=["val", "train", "all"],
                     help="the dev set's part: val (held out from training, default), train, or all")
     ap.add_argument("--flip", action="store_true", help="the flip test (model.fit_flip)")
+    ap.add_argument("--set", action="append", default=[], metavar="model.fit_KEY=VALUE",
+                    help="override a test-time fit setting, as `bike8d evaluate --set` (repeatable)")
     ap.add_argument("--committed-only", action="store_true",
                     help="only the photos committed in benchmarks/real_dev/images (a sheet to publish)")
     args = ap.parse_args()
@@ -269,6 +272,7 @@ def main() -> None:
     images = {im["id"]: im for im in doc["images"] if im["id"] in used}
     kw = {"flip": args.flip or None}  # None: the model's own setting
     pred = Predictor.from_checkpoint(args.model, **kw) if args.model else Predictor.from_pretrained(**kw)
+    pred.model.cfg = inference_overrides(pred.model.cfg, args.set)
     photos = {i: load_image(os.path.join(args.data, im["file_name"])) for i, im in images.items()}
     Ks = {i: Camera(K=camera_for(p, fov=None if p.focal_35mm else args.fov)[0], width=p.width,
                     height=p.height) for i, p in photos.items()}
@@ -280,7 +284,7 @@ def main() -> None:
         seen = {i: seg.suppress(rgb, cached_mask(seg, rgb, args.masks, images[i]["file_name"]))
                 for i, rgb in seen.items()}
     metrics, tiles = {"model": pred.meta.get("path"), "segmenter": args.segmenter, "fov": args.fov,
-                      "split": args.split, "flip": args.flip,
+                      "split": args.split, "flip": args.flip, "set": args.set,
                       "photos": len(images)}, []
     for kind, field in KINDS.items():
         items = [(seen[a["image_id"]], [a[field]], Ks[a["image_id"]], a["image_id"]) for a in anns]

@@ -175,6 +175,15 @@ def project_to_crop(canonical, pose, K, C, box, crop_size: int = 512, R=None) ->
     return world_to_crop(repose(canonical, pose), K, C, box, crop_size, R)
 
 
+def keypoint_residual(canonical, pose, kp2d, K, C, box, R=None, named: bool = False) -> torch.Tensor:
+    """(B,) mean distance (normalised crop units) of the pose's projected keypoints from kp2d (B, 11, 2);
+    identity-free pairs (named False) are read the nearer way round."""
+    ref = project_to_crop(canonical, pose, K, C, box, R=R).to(kp2d.dtype)
+    if not named:
+        ref = swap_pairs(ref, pair_swaps(ref, kp2d))
+    return (ref - kp2d).norm(dim=-1).mean(-1)
+
+
 def refine_pose(
     canonical: torch.Tensor,
     pose: torch.Tensor,

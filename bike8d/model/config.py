@@ -129,6 +129,8 @@ class NetworkConfig:
         default_factory=lambda: [30.0, 15.0, 2.5, 15.0, 1.5, 0.05, 0.04, 0.5]
     )
     fit_flip: bool = False  # flip test: the image flipped left-right read too, combined before the fit
+    fit_half_turn: bool = False  # the fit run again from the yaw turned half a turn; the fitted pose whose
+    # projection explains the keypoints better is kept (front told from rear by the 2D keypoints)
     box_info_gain: float = 16.0  # box numbers x this before the concat: as loud as the 1024 BN'd latents
     camera_aware: bool = False  # view numbers, allocentric yaw and a camera-relative translation from the
     # per-sample camera {K, C, R} (geometry.viewing); False: the paper's fixed-camera network

@@ -25,7 +25,7 @@ import torch
 from bike8d.geometry.camera import mirror_camera
 from bike8d.geometry.crop import mirror_box
 from bike8d.kinematics.articulation import mirror_canonical
-from bike8d.kinematics.fit import pair_swaps, project_to_crop, swap_pairs
+from bike8d.kinematics.fit import keypoint_residual, pair_swaps, swap_pairs
 from bike8d.kinematics.keypoints import FLIP_PERMUTATION
 from bike8d.kinematics.pose import PERIODIC_INDEX, THETA_P, THETA_Y, mirror_pose, wrap_deg
 
@@ -54,12 +54,8 @@ def _circular_mean(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
 
 
 def _residual(model, canonical, pose, kp2d, camera) -> torch.Tensor:
-    """(B,) mean distance of the pose's projected keypoints from kp2d (pairs named the nearer way)."""
-    ref = project_to_crop(canonical, pose, camera["K"], camera["C"], camera["box"], R=camera["R"])
-    ref = ref.to(kp2d.dtype)
-    if model.cfg.keypoint_pairs != "named":
-        ref = swap_pairs(ref, pair_swaps(ref, kp2d))
-    return (ref - kp2d).norm(dim=-1).mean(-1)
+    return keypoint_residual(canonical, pose, kp2d, camera["K"], camera["C"], camera["box"], camera["R"],
+                             named=model.cfg.keypoint_pairs == "named")
 
 
 def combine(model, a: dict, b: dict, camera: dict) -> dict:

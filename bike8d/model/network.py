@@ -46,6 +46,7 @@ from bike8d.kinematics.fit import (
     ARTICULATIONS,
     assign_pairs,
     fit_articulation,
+    keypoint_residual,
     project_to_crop,
     refine_pose,
     swap_pairs,
@@ -63,6 +64,7 @@ from bike8d.kinematics.pose import (
     THETA_X,
     THETA_Y,
     THETA_Z,
+    wrap_deg,
 )
 from bike8d.model.blocks import Adaptor, HeatmapKeypointDecoder, KeypointDecoder, MidStage, mlp
 from bike8d.model.config import NetworkConfig
@@ -285,7 +287,27 @@ class Bike8dNet(nn.Module):
         if pairs == "axial":  # name each pair (nearer, farther) by the near-logits; confidence = penalty
             kp2d, pairs = order_by_logits(kp2d, out["pair_near"]), "depth"
             penalty = cfg.fit_swap_penalty * (2 * torch.sigmoid(out["pair_near"].abs()) - 1)
-        canonical, pose = out["canonical"], out["pose"]
+        canonical = out["canonical"]
+        fitted = lambda start: self._fit_from(canonical, start, kp2d, K, C, box, R, pairs, penalty)
+        pose = fitted(out["pose"])
+        if cfg.fit_half_turn:  # the same fit from the other heading; the better-explained one is kept
+            turned = out["pose"].clone()
+            turned[:, THETA_Y] = wrap_deg(turned[:, THETA_Y] + 180.0)
+            other = fitted(turned)
+            named = cfg.keypoint_pairs == "named"
+            better = (keypoint_residual(canonical, other, kp2d, K, C, box, R, named)
+                      < keypoint_residual(canonical, pose, kp2d, K, C, box, R, named))
+            pose = torch.where(better[:, None], other, pose)
+        pose = pose.to(out["pose"].dtype)
+        bike = self.bicycle(pose, canonical - self.kappa_mu)
+        if cfg.keypoint_pairs != "named":  # the pose says which pedal and which handle is which
+            ref = project_to_crop(bike.canonical, pose, K, C, box, R=R).to(kp2d.dtype)
+            kp2d = assign_pairs(kp2d, ref)
+        return {**out, "pose": pose, "kp2d": kp2d, "keypoints_3d": bike.keypoints_3d, "heading": bike.heading}
+
+    def _fit_from(self, canonical, pose, kp2d, K, C, box, R, pairs: str, penalty) -> torch.Tensor:
+        """`fit`'s angles and pose, starting from `pose` (B, 8)."""
+        cfg = self.cfg
         if cfg.fit_articulation:
             pose = fit_articulation(
                 canonical,
@@ -314,12 +336,7 @@ class Bike8dNet(nn.Module):
                 symmetric=cfg.keypoint_pairs != "named",
                 R=R,
             )
-        pose = pose.to(out["pose"].dtype)
-        bike = self.bicycle(pose, canonical - self.kappa_mu)
-        if cfg.keypoint_pairs != "named":  # the pose says which pedal and which handle is which
-            ref = project_to_crop(bike.canonical, pose, K, C, box, R=R).to(kp2d.dtype)
-            kp2d = assign_pairs(kp2d, ref)
-        return {**out, "pose": pose, "kp2d": kp2d, "keypoints_3d": bike.keypoints_3d, "heading": bike.heading}
+        return pose
 
 
 def order_by_logits(kp2d: torch.Tensor, near: torch.Tensor) -> torch.Tensor:

@@ -244,6 +244,36 @@ def test_fit_with_symmetric_keypoints_names_the_pairs_by_the_pose():
     assert torch.equal(fitted["pose"][:, 2:], out["pose"][:, 2:])
 
 
+def test_half_turn_fit_keeps_the_heading_the_keypoints_explain():
+    """The network's yaw half a turn off, keypoints the exact projection of the true pose: the fit from the
+    network's pose alone stays on the wrong heading (its prior); with model.fit_half_turn the fit from
+    the turned yaw explains the keypoints and is kept. Where the network is right, nothing changes."""
+    from bike8d.geometry.camera import Camera
+    from bike8d.kinematics.fit import project_to_crop
+    from bike8d.kinematics.pose import THETA_Y, wrap_deg
+
+    torch.manual_seed(0)
+    cam = Camera.default()
+    K = torch.tensor(cam.K, dtype=torch.float32).expand(4, 3, 3)
+    C = torch.tensor(np.asarray(cam.C), dtype=torch.float32).expand(4, 3)
+    box = torch.tensor([[150.0, 200.0, 200.0, 150.0]]).expand(4, 4)
+    plain = build_network(tiny(keypoint_pairs="named", fit_pose=True), KMU).eval()
+    with torch.no_grad():
+        out = plain(*inputs(4, plain.cfg))
+    truth = out["pose"].clone().double()
+    truth[:, THETA_Y] = torch.tensor([20.0, 95.0, -80.0, 160.0], dtype=torch.float64)  # side and head-on
+    truth[:, 5:] = torch.tensor([0.2, 0.0, 12.0], dtype=torch.float64)  # in front of the camera
+    seen = truth.clone()
+    seen[:, THETA_Y] = wrap_deg(truth[:, THETA_Y] + torch.tensor([180.0, 180.0, 0.0, 180.0]).double())
+    obs = project_to_crop(out["canonical"].double(), truth, K.double(), C.double(), box.double()).float()
+    out = {**out, "pose": seen.float(), "kp2d": obs}
+    yaw_err = lambda f: wrap_deg(f["pose"][:, THETA_Y].double() - truth[:, THETA_Y]).abs()
+    assert (yaw_err(plain.fit(out, K, C, box))[[0, 1, 3]] > 45).all()  # not found from the wrong heading
+    turning = build_network(tiny(keypoint_pairs="named", fit_pose=True, fit_half_turn=True), KMU).eval()
+    turning.load_state_dict(plain.state_dict())
+    assert (yaw_err(turning.fit(out, K, C, box)) < 2.0).all()
+
+
 def test_conv_encoder_features_end_in_the_latent():
     from bike8d.model.encoders import ConvEncoder
 
