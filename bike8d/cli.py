@@ -180,10 +180,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="spec: the paper's camera (default); random: one drawn per frame (docs/data.md)")
     s.add_argument("--random-camera-fraction", type=float, default=None,
                    help="with --camera random: the fraction of frames drawn so, the rest spec (default 1)")
-    s.add_argument("--appearance", choices=["catalogue", "random"], default="catalogue",
+    s.add_argument("--appearance", choices=["catalogue", "random", "random-human"], default="catalogue",
                    help="catalogue: the assets' own materials (default); random: every material and the "
-                        "lights' exposure and white balance redrawn per frame, geometry unchanged "
-                        "(docs/data.md)")
+                        "lights' exposure and white balance redrawn per frame, geometry unchanged; "
+                        "random-human: the same with skin and hair in human tones (docs/data.md)")
     s.add_argument("--random-appearance-fraction", type=float, default=1.0,
                    help="with --appearance random: the fraction of frames redrawn, the rest keep the "
                         "catalogue's look (default 1)")

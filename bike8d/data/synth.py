@@ -73,7 +73,8 @@ GOLDEN = (math.sqrt(5.0) - 1.0) / 2.0  # low-discrepancy split sequence
 PNG_COMPRESS_LEVEL = 3
 WRITE_QUEUE = 2  # frames rendered but not yet stored, at most
 CAMERAS = ("spec", "random")
-APPEARANCES = ("catalogue", "random")  # random: render.appearance, from its own RNG stream
+APPEARANCES = ("catalogue", "random", "random-human")  # render.appearance, from its own RNG stream;
+# random-human: skin and hair keep human tones
 APPEARANCE_STREAM = 1  # frame_rng(seed, index, stream): the appearance's draws leave the frame's alone
 LOOK_CHOICE_STREAM = 2  # with random_appearance_fraction < 1: whether frame i is redrawn
 PRESETS = ("paper", "wild")
@@ -163,7 +164,7 @@ class SynthConfig:
         if not 0.0 <= self.random_appearance_fraction <= 1.0:
             raise Bike8dError(
                 f"--random-appearance-fraction: must be in [0, 1], got {self.random_appearance_fraction}")
-        if self.random_appearance_fraction != 1.0 and self.appearance != "random":
+        if self.random_appearance_fraction != 1.0 and self.appearance == "catalogue":
             raise Bike8dError("--random-appearance-fraction needs --appearance random")
         if self.preset == "paper" and self.camera != "spec":
             raise Bike8dError("--preset paper renders through the paper's camera; leave out --camera")
@@ -365,7 +366,7 @@ def _random_camera(plan: FramePlan, content: dict) -> bool:
 
 def _random_appearance(content: dict, index: int) -> bool:
     """Whether frame `index` gets a random look (a draw of its own stream, only for a fraction < 1)."""
-    if content.get("appearance", "catalogue") != "random":
+    if content.get("appearance", "catalogue") == "catalogue":
         return False
     fraction = content.get("random_appearance_fraction", 1.0)
     return fraction >= 1.0 or bool(frame_rng(content["seed"], index, LOOK_CHOICE_STREAM).random() < fraction)
@@ -385,7 +386,7 @@ def render_frame(scene, content: dict, index: int) -> tuple[dict, dict, np.ndarr
 
         arng = frame_rng(content["seed"], index, APPEARANCE_STREAM)
         lighting = random_lighting(lighting, arng)
-        looks = RandomLooks(arng)
+        looks = RandomLooks(arng, human=content["appearance"] == "random-human")
     random_camera = _random_camera(plan, content)
     cam = scene.camera
     for _ in range(MAX_POSE_TRIES):

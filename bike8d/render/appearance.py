@@ -33,6 +33,7 @@ EXPOSURE_STOPS = (-1.0, 0.7)  # every light scaled by 2 ** U(stops)
 WHITE_BALANCE = 0.25  # red and blue gains 1 +- this (opposite signs: colour temperature), green 1
 METALS = frozenset({"chrome", "aluminium", "black_metal", "chain"})
 MATTE_ONLY = frozenset({"tyre", "skin", "hair"})
+HUMAN = frozenset({"skin", "hair"})  # kept in their own tones with RandomLooks(human=True)
 
 
 def random_colour(rng: np.random.Generator, value: tuple[float, float] = (0.04, 1.0)) -> RGB:
@@ -53,11 +54,14 @@ def _finish(rng: np.random.Generator, name: str) -> tuple[float, float]:
     return 0.0, float(rng.uniform(0.6, 1.0))
 
 
-def random_material(material: Material, rng: np.random.Generator) -> Material:
-    """`material` redrawn: another colour, finish and maybe pattern; its name (kind) kept."""
+def random_material(material: Material, rng: np.random.Generator, human: bool = False) -> Material:
+    """`material` redrawn: another colour, finish and maybe pattern; its name (kind) kept. human: skin and
+    hair keep their own tone (scaled), so a rider's face and hair look human in every frame."""
     name = material.name
     if name == "tyre" and rng.uniform() < BLACK_TYRE_P:
         colour = random_colour(rng, (0.02, 0.15))
+    elif human and name in HUMAN:
+        colour = tuple(float(c) for c in np.clip(np.asarray(material.color) * rng.uniform(0.5, 1.15), 0, 1))
     elif name == "skin" and rng.uniform() < SKIN_KEEP_P:
         colour = tuple(float(c) for c in np.clip(np.asarray(material.color) * rng.uniform(0.5, 1.15), 0, 1))
     else:
@@ -75,13 +79,14 @@ def random_material(material: Material, rng: np.random.Generator) -> Material:
 class RandomLooks:
     """A frame's material map: each distinct material redrawn once, on first use, from `rng`."""
 
-    def __init__(self, rng: np.random.Generator):
+    def __init__(self, rng: np.random.Generator, human: bool = False):
         self.rng = rng
+        self.human = human
         self._drawn: dict[Material, Material] = {}
 
     def __call__(self, material: Material) -> Material:
         if material not in self._drawn:
-            self._drawn[material] = random_material(material, self.rng)
+            self._drawn[material] = random_material(material, self.rng, self.human)
         return self._drawn[material]
 
 

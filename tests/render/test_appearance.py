@@ -38,6 +38,22 @@ def test_materials_redrawn_within_their_kind():
     assert all(m.metallic >= 0.6 and m.pattern == 0 for m in metals)
 
 
+def test_human_looks_keep_skin_and_hair_tones_and_redraw_the_rest():
+    skin = Material("skin", (0.87, 0.68, 0.55), metallic=0.0, roughness=0.7)
+    hair = Material("hair", (0.25, 0.16, 0.08), metallic=0.0, roughness=0.9)
+    rng = np.random.default_rng(2)
+    for base in (skin, hair):
+        kept = [random_material(base, rng, human=True) for _ in range(200)]
+        ratios = np.array([np.asarray(m.color) / np.asarray(base.color) for m in kept])  # (200, 3)
+        assert np.allclose(ratios, ratios[:, :1], atol=2e-3)  # one tone, brighter or darker (clipped at 1)
+        assert 0.5 - 1e-9 <= ratios.min() and ratios.max() <= 1.15 + 1e-9
+        assert all(m.pattern == 0 and m.metallic == 0.0 for m in kept)
+    wild = [random_material(skin, rng) for _ in range(200)]  # without: skin any colour half the time
+    off = [np.ptp(np.asarray(m.color) / np.asarray(skin.color)) > 0.05 for m in wild]
+    assert 0.35 < np.mean(off) < 0.65
+    assert np.array([random_material(PAINT, rng, human=True).color for _ in range(100)]).std(0).min() > 0.2
+
+
 def test_random_looks_keep_shared_materials_shared_and_are_seeded():
     looks = RandomLooks(np.random.default_rng(4))
     first = looks(PAINT)
