@@ -159,8 +159,8 @@ def paired(per_a: dict, per_b: dict, draws: int = BOOTSTRAP, seed: int = 0) -> d
         raise SystemExit("--compare: the two outputs score different bicycles (another --split or dev set)")
     idx = _resamples(len(per_a["id"]), draws, seed)
     full = np.arange(len(per_a["id"]))[None]
-    sa, sb, fa, fb = _statistics(per_a, idx), _statistics(per_b, idx), _statistics(per_a, full), _statistics(
-        per_b, full)
+    sa, sb = _statistics(per_a, idx), _statistics(per_b, idx)  # resampled
+    fa, fb = _statistics(per_a, full), _statistics(per_b, full)  # the bicycles as they are
     out = {}
     for k in PAIRED:
         d = sa[k] - sb[k]

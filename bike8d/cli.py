@@ -185,8 +185,8 @@ def build_parser() -> argparse.ArgumentParser:
                         "lights' exposure and white balance redrawn per frame, geometry unchanged; "
                         "random-human: the same with skin and hair in human tones (docs/data.md)")
     s.add_argument("--random-appearance-fraction", type=float, default=1.0,
-                   help="with --appearance random: the fraction of frames redrawn, the rest keep the "
-                        "catalogue's look (default 1)")
+                   help="with --appearance random or random-human: the fraction of frames redrawn, the rest "
+                        "keep the catalogue's look (default 1)")
     s.add_argument("--workers", type=int, default=1, help="rendering processes")
     s.add_argument("--shard", default=None, help="I/N: render only shard I of N (merge later)")
     s.add_argument("--split-by", choices=["random", "bike"], default="random")

@@ -102,8 +102,8 @@ class SynthConfig:
     preset: str | None = None  # "paper" or "wild" (PRESETS)
     camera: str = "spec"  # "spec" (the paper's camera) or "random" (data.cameras)
     random_camera_fraction: float = 1.0  # with camera "random": the fraction of frames drawn so
-    appearance: str = "catalogue"  # "catalogue" (the assets' own materials) or "random" (APPEARANCES)
-    random_appearance_fraction: float = 1.0  # with appearance "random": the fraction of frames redrawn
+    appearance: str = "catalogue"  # "catalogue" (the assets' own materials), "random", "random-human"
+    random_appearance_fraction: float = 1.0  # with a random appearance: the fraction of frames redrawn
     overwrite: bool = False  # replace a foreign/different output folder (bike8d files only)
     merge: bool = False  # only assemble annotations.json from the frames present
     samples: int = 4  # MSAA samples
@@ -165,7 +165,7 @@ class SynthConfig:
             raise Bike8dError(
                 f"--random-appearance-fraction: must be in [0, 1], got {self.random_appearance_fraction}")
         if self.random_appearance_fraction != 1.0 and self.appearance == "catalogue":
-            raise Bike8dError("--random-appearance-fraction needs --appearance random")
+            raise Bike8dError("--random-appearance-fraction needs --appearance random or random-human")
         if self.preset == "paper" and self.camera != "spec":
             raise Bike8dError("--preset paper renders through the paper's camera; leave out --camera")
 

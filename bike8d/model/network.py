@@ -256,7 +256,6 @@ class Bike8dNet(nn.Module):
         )
         return out
 
-
     def read(self, crop, image, box_info, camera: dict, box: torch.Tensor, flip: bool = False
              ) -> tuple[dict, dict]:
         """What inference does with a batch: the forward, with `flip` the flip test (model.flip), then

@@ -60,9 +60,7 @@ def random_material(material: Material, rng: np.random.Generator, human: bool = 
     name = material.name
     if name == "tyre" and rng.uniform() < BLACK_TYRE_P:
         colour = random_colour(rng, (0.02, 0.15))
-    elif human and name in HUMAN:
-        colour = tuple(float(c) for c in np.clip(np.asarray(material.color) * rng.uniform(0.5, 1.15), 0, 1))
-    elif name == "skin" and rng.uniform() < SKIN_KEEP_P:
+    elif (human and name in HUMAN) or (name == "skin" and rng.uniform() < SKIN_KEEP_P):
         colour = tuple(float(c) for c in np.clip(np.asarray(material.color) * rng.uniform(0.5, 1.15), 0, 1))
     else:
         colour = random_colour(rng)
