@@ -54,6 +54,11 @@ def test_labels_complete_and_plausible():
                 assert np.sign(front[0] - rear[0]) == np.sign(np.cos(np.radians(b["heading_deg"]))), p[
                     "file_name"
                 ]
+            # the bicycle's left (SPEC §1: body z; the camera sees the right side at heading 0) points
+            # to the image's right by sin(heading): coming towards the camera, the left grip is on the right
+            lh, rh = k[0], k[1]
+            if lh[2] and rh[2] and abs(np.sin(np.radians(b["heading_deg"]))) > 0.5:
+                assert np.sign(lh[0] - rh[0]) == np.sign(np.sin(np.radians(b["heading_deg"]))), p["file_name"]
 
 
 def test_committed_photos_build_a_spec_dataset(tmp_path):

@@ -18,7 +18,7 @@ from safetensors.torch import load_file, save_file
 
 from bike8d.atomic import atomic_path
 from bike8d.errors import Bike8dError
-from bike8d.model.config import update
+from bike8d.model.config import to_dict, update
 from bike8d.model.network import Bike8dNet, NetworkConfig, build_network
 
 FORMAT = "bike8d-checkpoint-1"
@@ -121,6 +121,46 @@ def load_weights(model: Bike8dNet, tensors: dict[str, torch.Tensor], where: str)
             f"checkpoint {where}: weights do not match the network of its config "
             f"(missing {missing[:3]}, unexpected {unexpected[:3]})"
         )
+
+
+def blend_checkpoints(
+    path_a: str | os.PathLike, path_b: str | os.PathLike, weight: float, out: str | os.PathLike
+) -> dict:
+    """Write the checkpoint whose weights are (1 - weight) * A + weight * B, for two trainings of one network.
+
+    Weight-space interpolation between a model and its fine-tuned descendant (Wortsman et al. 2022,
+    "Robust fine-tuning of zero-shot models"): weight 0 is A, 1 is B, between trades A's domain for B's.
+    Floating-point tensors (batch-norm statistics included) are interpolated; integer ones (batch-norm
+    counters) are B's. The config is B's; "state" records the blend. Refused unless both checkpoints
+    build the same network (model config, kappa_mu, tensor names and shapes). -> the written metadata.
+    """
+    if not 0.0 <= weight <= 1.0:
+        raise Bike8dError(f"blend weight {weight}: must lie in [0, 1]")
+    ta, ma = read_checkpoint(path_a)
+    tb, mb = read_checkpoint(path_b)
+    ca, cb = (to_dict(update(NetworkConfig(), m["config"].get("model", {}), m["path"])) for m in (ma, mb))
+    diff = sorted(k for k in ca if ca[k] != cb[k])
+    if diff:
+        raise Bike8dError(f"cannot blend {ma['path']} and {mb['path']}: their model configs differ in {diff}")
+    if ma["kappa_mu"] != mb["kappa_mu"]:
+        raise Bike8dError(f"cannot blend {ma['path']} and {mb['path']}: their kappa_mu differ")
+    sa, sb = model_state(ta), model_state(tb)
+    bad = sorted(k for k in sa.keys() | sb.keys() if k not in sa or k not in sb or sa[k].shape != sb[k].shape)
+    if bad:
+        raise Bike8dError(f"cannot blend {ma['path']} and {mb['path']}: tensors differ: {bad[:3]}")
+    tensors = {
+        f"model.{k}": torch.lerp(sa[k], v, weight).contiguous() if v.is_floating_point() else v
+        for k, v in sb.items()
+    }
+    meta = {
+        "format": FORMAT,
+        "config": json.dumps(mb["config"]),
+        "kappa_mu": json.dumps(mb["kappa_mu"]),
+        "state": json.dumps({"blend": {"a": ma["path"], "b": mb["path"], "weight": weight}}),
+    }
+    with atomic_path(Path(out)) as tmp:
+        save_file(tensors, tmp, metadata=meta)
+    return meta
 
 
 def load_optimizer(optimizer, tensors: dict[str, torch.Tensor], groups: list) -> None:

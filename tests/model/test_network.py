@@ -1,5 +1,7 @@
 """The two-branch network: shapes, output domains, the bicycle model inside, checkpoints, SAM variant."""
 
+import os
+
 import numpy as np
 import pytest
 import torch
@@ -8,7 +10,7 @@ from bike8d.errors import Bike8dError
 from bike8d.kinematics.articulation import repose
 from bike8d.kinematics.pose import DOMAIN_HIGH, DOMAIN_LOW
 from bike8d.model import sam
-from bike8d.model.checkpoint import load_model, read_checkpoint, save_checkpoint
+from bike8d.model.checkpoint import blend_checkpoints, load_model, read_checkpoint, save_checkpoint
 from bike8d.model.config import update
 from bike8d.model.network import NetworkConfig, build_network
 from tests.model.toydata import BASE_KEYPOINTS, CKPT_SIZE, TINY_MODEL, TINY_VIT
@@ -311,3 +313,37 @@ def test_order_by_logits_puts_the_nearer_point_first():
     out = order_by_logits(kp, near)
     assert torch.equal(out[0], kp[0][[0, 1, 2, 3, 4, 6, 5, 7, 8, 9, 10]])
     assert torch.equal(out[1], kp[1][[1, 0, 2, 3, 4, 5, 6, 7, 8, 9, 10]])
+
+
+def test_blend_interpolates_weights_and_refuses_other_networks(tmp_path):
+    torch.manual_seed(0)
+    cfg = tiny()
+    A, B, X = (str(tmp_path / f"{n}.safetensors") for n in ("a", "b", "x"))
+    a, b = build_network(cfg, KMU), build_network(cfg, KMU)
+    b.train()(*inputs(4, cfg))  # moves b's batch-norm statistics and counters away from a's
+    save_checkpoint(A, a.eval(), {"model": cfg.__dict__})
+    save_checkpoint(B, b.eval(), {"model": cfg.__dict__})
+    blend_checkpoints(A, B, 0.25, tmp_path / "ab.safetensors")
+    ab, meta = load_model(tmp_path / "ab.safetensors")
+    sa, sb, sab = a.state_dict(), b.state_dict(), ab.state_dict()
+    moved = [k for k in sa if sa[k].is_floating_point() and not torch.equal(sa[k], sb[k])]
+    assert any("running_mean" in k for k in moved) and any(k.endswith("weight") for k in moved)
+    for k in sa:
+        want = 0.75 * sa[k] + 0.25 * sb[k] if sa[k].is_floating_point() else sb[k]
+        assert torch.allclose(sab[k], want, atol=1e-6), k
+    assert meta["state"]["blend"]["weight"] == 0.25
+    for w, ref in ((0.0, a), (1.0, b)):  # the ends are the two models themselves
+        blend_checkpoints(A, B, w, tmp_path / "e.safetensors")
+        x = inputs(2, cfg, seed=3)
+        end, _ = load_model(tmp_path / "e.safetensors")
+        assert torch.allclose(end(*x)["pose"], ref(*x)["pose"], atol=1e-6)
+    wide = tiny(conv_widths=[8, 24])
+    save_checkpoint(tmp_path / "c.safetensors", build_network(wide, KMU), {"model": wide.__dict__})
+    with pytest.raises(Bike8dError, match=r"model configs differ in \['conv_widths'\]"):
+        blend_checkpoints(A, tmp_path / "c.safetensors", 0.5, X)
+    save_checkpoint(tmp_path / "k.safetensors", build_network(cfg, KMU + 0.01), {"model": cfg.__dict__})
+    with pytest.raises(Bike8dError, match="kappa_mu differ"):
+        blend_checkpoints(A, tmp_path / "k.safetensors", 0.5, X)
+    with pytest.raises(Bike8dError, match="blend weight 1.5"):
+        blend_checkpoints(A, B, 1.5, X)
+    assert not os.path.exists(X)
