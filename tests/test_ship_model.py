@@ -1,0 +1,76 @@
+"""scripts/ship_model.py --reship: the shipped model's test-time fit changed, its weights and training
+provenance kept, the change and the new measurements recorded."""
+
+import importlib.util
+import json
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+
+from bike8d.errors import Bike8dError
+from bike8d.model.checkpoint import read_checkpoint, save_checkpoint
+from bike8d.model.config import NetworkConfig, update
+from bike8d.model.network import build_network
+from tests.model.toydata import BASE_KEYPOINTS, TINY_MODEL
+
+ROOT = Path(__file__).resolve().parent.parent
+NEW_PRIOR = [30.0, 8.0, 2.5, 8.0, 1.5, 0.05, 0.04, 0.5]
+
+
+@pytest.fixture()
+def shipped(tmp_path, monkeypatch):
+    spec = importlib.util.spec_from_file_location("ship_model", ROOT / "scripts" / "ship_model.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    dest = tmp_path / "default.safetensors"
+    monkeypatch.setattr(mod, "default_weights", lambda: dest)
+    torch.manual_seed(0)
+    net = build_network(update(NetworkConfig(), TINY_MODEL, "test"), torch.tensor(BASE_KEYPOINTS))
+    config = {"model": dict(TINY_MODEL), "train": {"epochs": 2}}
+    save_checkpoint(dest, net, config)
+    prov = {"commit": "a" * 40, "data_command": "bike8d synth ...", "train_command": "bike8d train ...",
+            "training": {"steps": 936}, "validation": {"mae": {"theta_y": 17.0}}, "config": config}
+    dest.with_suffix(".json").write_text(json.dumps(prov))
+    (tmp_path / "metrics.json").write_text(json.dumps({"n": 12, "mae": {"theta_y": 16.5}, "add": 0.4}))
+    (tmp_path / "real.json").write_text(json.dumps({"cyclist": {"heading_error_median": 22.0}}))
+    return mod, tmp_path
+
+
+def reship(mod, tmp, *extra):
+    argv = ["ship_model.py", "--reship", "--metrics", str(tmp / "metrics.json"),
+            "--real-benchmark", str(tmp / "real.json"), *extra]
+    old, sys.argv = sys.argv, argv
+    try:
+        mod.main()
+    finally:
+        sys.argv = old
+
+
+def test_reship_changes_the_fit_and_keeps_weights_and_provenance(shipped):
+    mod, tmp = shipped
+    before, _ = read_checkpoint(tmp / "default.safetensors")
+    reship(mod, tmp, "--set", f"model.fit_pose_prior={NEW_PRIOR}", "--why", "photos' heading")
+    after, meta = read_checkpoint(tmp / "default.safetensors")
+    assert before.keys() == after.keys() and all(torch.equal(before[k], after[k]) for k in before)
+    assert meta["config"]["model"]["fit_pose_prior"] == NEW_PRIOR
+    assert meta["config"]["train"] == {"epochs": 2}
+    prov = json.loads((tmp / "default.json").read_text())
+    assert prov["config"] == meta["config"] and prov["bytes"] == (tmp / "default.safetensors").stat().st_size
+    assert prov["commit"] == "a" * 40 and prov["training"] == {"steps": 936}  # the training is unchanged
+    assert prov["validation"]["mae"] == {"theta_y": 16.5}
+    assert prov["validation"]["backgrounds"] == "procedural"
+    assert prov["real_photos"]["cyclist"]["heading_error_median"] == 22.0
+    (change,) = prov["inference_changes"]
+    assert change["set"] == [f"model.fit_pose_prior={NEW_PRIOR}"] and change["why"] == "photos' heading"
+
+
+def test_reship_refuses_weight_changes_and_missing_reasons(shipped):
+    mod, tmp = shipped
+    with pytest.raises(Bike8dError, match="only model.fit_"):
+        reship(mod, tmp, "--set", "model.conv_widths=[8,8]", "--why", "x")
+    with pytest.raises(SystemExit):
+        reship(mod, tmp, "--set", f"model.fit_pose_prior={NEW_PRIOR}")  # no --why
+    _, meta = read_checkpoint(tmp / "default.safetensors")
+    assert meta["config"]["model"] == TINY_MODEL  # nothing written
