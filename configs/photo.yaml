@@ -34,9 +34,9 @@ model:
   heads_see_keypoints: true  # Dec_R and Dec_ps also read the 22 keypoint numbers
   fit_articulation: [theta_p]  # at inference: the crank angle that best explains the keypoints
   fit_pose: true               # then all 8 parameters: MAP of keypoints and the network's pose
-  # ... with the rotation and the steering held nearer the network's own on photos, where the handle
-  # and pedal keypoints are poor (docs/results.md, "The test-time fit on photos"; cpu.yaml: 15, 15)
-  fit_pose_prior: [30, 8, 2.5, 8, 1.5, 0.05, 0.04, 0.5]
+  # ... each keypoint trusted as far as its heatmap is sure: on photos the handle and pedal keypoints
+  # are poor and their heatmaps wide (docs/results.md, "The test-time fit on photos"; cpu.yaml: off)
+  fit_sigma_spread: 0.08
 loss:                        # the paper's weights
   beta_R: 1.0
   beta_T: 1.0

@@ -193,7 +193,7 @@ def refine_pose(
     box: torch.Tensor,
     prior_sigma,
     crop_size: int = 512,
-    sigma: float = 0.03,
+    sigma: float | torch.Tensor = 0.03,
     iters: int = 5,
     huber: float = 2.0,
     symmetric: bool = False,
@@ -207,6 +207,7 @@ def refine_pose(
     the head misplaced cannot drag the pose). prior = the input pose; periodic angles are wrapped.
 
     Args as fit_articulation; prior_sigma: 8 numbers (degrees / metres, SPEC parameter order);
+    sigma: a number, or one per keypoint (B, 11) to trust some keypoints less;
     symmetric: pairs are first assigned to the input pose's projection (assign_pairs).
     Returns (B, 8).
     """
@@ -215,6 +216,8 @@ def refine_pose(
     K, C, box = K.to(dt), C.to(dt), box.to(dt)
     R = None if R is None else R.to(dt)
     ps = torch.as_tensor(prior_sigma, dtype=dt)
+    sigma = torch.as_tensor(sigma, dtype=dt)
+    sigma = sigma[..., None] if sigma.dim() else sigma  # (B, 11, 1): one per keypoint, both coordinates
     periodic = torch.tensor([name in PERIODIC for name in PARAM_NAMES])
     if symmetric:
         kp2d = assign_pairs(kp2d, world_to_crop(repose(kc, p0), K, C, box, crop_size, R))

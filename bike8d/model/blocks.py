@@ -186,6 +186,28 @@ class HeatmapKeypointDecoder(nn.Module):
         m = torch.stack([mx, my], -1)
         return torch.stack([m + v, m - v], 1)
 
+    @classmethod
+    def spread(cls, logp: torch.Tensor, axial_pairs: bool) -> torch.Tensor:
+        """How sure each keypoint is: the per-axis standard deviation of its heatmap density, in
+        normalised crop units, from forward's log-probabilities (B, 11, H, W). -> (B, 11).
+
+        A single keypoint: sqrt(trace(cov) / 2). An axial pair's shared two-peaked density: sqrt of its
+        covariance's smaller eigenvalue, the blur of each peak (the peaks' separation is the other)."""
+        p = logp.exp()
+        xs, ys = cls._grids(p)
+        px, py = p.sum(2), p.sum(3)  # (B, K, W), (B, K, H)
+        dx = xs - (px * xs).sum(-1, keepdim=True)
+        dy = ys - (py * ys).sum(-1, keepdim=True)
+        sxx, syy = (px * dx**2).sum(-1), (py * dy**2).sum(-1)
+        std = torch.sqrt((sxx + syy) / 2)
+        if axial_pairs:
+            sxy = (p * dy[..., :, None] * dx[..., None, :]).sum((-1, -2))
+            small = (sxx + syy) / 2 - torch.sqrt(((sxx - syy) / 2) ** 2 + sxy**2)
+            pair = torch.zeros(std.shape[-1], dtype=torch.bool, device=std.device)
+            pair[[k for ij in FLIP_PAIRS for k in ij]] = True
+            std = torch.where(pair, torch.sqrt(small.clamp_min(0)), std)
+        return std
+
     def forward(self, feats: list[torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor | None]:
         """-> (keypoints (B, 11, 2), log-probability heatmaps (B, 11, H, W), near-logits (B, 2) or None).
 

@@ -122,6 +122,9 @@ class NetworkConfig:
     fit_articulation: list[str] = field(default_factory=list)  # at inference, re-fit these angles
     # ("theta_p", "theta_s") to Dec_2DK's keypoints (kinematics.fit); [] = the network's own values
     fit_sigma: float = 0.03  # expected keypoint error of the fit, normalised crop units
+    fit_sigma_spread: float | None = None  # heatmap-weighted pose fit: a keypoint whose heatmap spread
+    # (blocks.HeatmapKeypointDecoder.spread, normalised crop units) exceeds this gets fit_sigma scaled by
+    # spread / this; None: every keypoint fit_sigma
     fit_prior_deg: float | None = None  # prior around the network's angle; None = keypoints alone
     fit_swap_penalty: float = 4.0  # "depth" pairs: cost (in sigma^2) of reading a pair the other way
     fit_pose: bool = False  # then all 8 parameters: MAP of keypoints and pose (kinematics.refine_pose)

@@ -287,7 +287,11 @@ class Bike8dNet(nn.Module):
             kp2d, pairs = order_by_logits(kp2d, out["pair_near"]), "depth"
             penalty = cfg.fit_swap_penalty * (2 * torch.sigmoid(out["pair_near"].abs()) - 1)
         canonical = out["canonical"]
-        fitted = lambda start: self._fit_from(canonical, start, kp2d, K, C, box, R, pairs, penalty)
+        sigma = cfg.fit_sigma
+        if cfg.fit_sigma_spread is not None and "heatmap" in out:  # each keypoint as sure as its heatmap
+            spread = self.dec_2dk.spread(out["heatmap"], cfg.keypoint_pairs == "axial")
+            sigma = cfg.fit_sigma * (spread / cfg.fit_sigma_spread).clamp_min(1.0)
+        fitted = lambda start: self._fit_from(canonical, start, kp2d, K, C, box, R, pairs, penalty, sigma)
         pose = fitted(out["pose"])
         if cfg.fit_half_turn:  # the same fit from the other heading; the better-explained one is kept
             turned = out["pose"].clone()
@@ -304,8 +308,9 @@ class Bike8dNet(nn.Module):
             kp2d = assign_pairs(kp2d, ref)
         return {**out, "pose": pose, "kp2d": kp2d, "keypoints_3d": bike.keypoints_3d, "heading": bike.heading}
 
-    def _fit_from(self, canonical, pose, kp2d, K, C, box, R, pairs: str, penalty) -> torch.Tensor:
-        """`fit`'s angles and pose, starting from `pose` (B, 8)."""
+    def _fit_from(self, canonical, pose, kp2d, K, C, box, R, pairs: str, penalty, sigma) -> torch.Tensor:
+        """`fit`'s angles and pose, starting from `pose` (B, 8); sigma: the pose fit's, a number or (B, 11)
+        per keypoint."""
         cfg = self.cfg
         if cfg.fit_articulation:
             pose = fit_articulation(
@@ -331,7 +336,7 @@ class Bike8dNet(nn.Module):
                 C,
                 box,
                 cfg.fit_pose_prior,
-                sigma=cfg.fit_sigma,
+                sigma=sigma,
                 symmetric=cfg.keypoint_pairs != "named",
                 R=R,
             )

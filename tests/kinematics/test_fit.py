@@ -8,7 +8,14 @@ from bike8d.geometry.camera import Camera, depth, project
 from bike8d.geometry.crop import crop_points, normalise_crop
 from bike8d.kinematics.articulation import repose
 from bike8d.kinematics.fit import assign_pairs, fit_articulation, project_to_crop, refine_pose, similarity_2d
-from bike8d.kinematics.keypoints import LEFT_HANDLE, PEDAL_LEFT, PEDAL_RIGHT, RIGHT_HANDLE
+from bike8d.kinematics.keypoints import (
+    FRONT_WHEEL_CENTER,
+    LEFT_HANDLE,
+    PEDAL_LEFT,
+    PEDAL_RIGHT,
+    RIGHT_HANDLE,
+    SEAT,
+)
 from bike8d.kinematics.pose import T_X, T_Z, THETA_P, THETA_S, THETA_X, THETA_Y, THETA_Z, sample_uniform
 from tests.kinematics.test_articulation import KC
 
@@ -158,6 +165,26 @@ def test_refine_pose_recovers_the_pose_from_exact_keypoints():
         torch.where(torch.isin(torch.arange(8), torch.tensor([THETA_P, THETA_Y])), _wrap(start), start),
         atol=1e-6,
     )
+
+
+def test_refine_pose_per_keypoint_sigma_discounts_the_unsure_keypoints():
+    sc = _scene(24, seed=10)
+    sig = torch.tensor([30, 15, 2.5, 15, 1.5, 0.05, 0.04, 0.5], dtype=torch.float64)
+    start = sc["pose"].clone()
+    start[:, THETA_Y] += 6.0
+
+    def fit(kp, sigma):
+        return refine_pose(sc["kc"], start, kp, sc["K"], sc["C"], sc["box"], sig, sigma=sigma)
+
+    exact = fit(sc["kp"], 0.01)  # a number, or the same number for every keypoint
+    assert torch.allclose(exact, fit(sc["kp"], torch.full((24, 11), 0.01)))
+    bad = sc["kp"].clone()
+    bad[:, [FRONT_WHEEL_CENTER, SEAT], 0] += 0.015  # two keypoints off by 1.5 sigma (inside the Huber)
+    unsure = torch.full((24, 11), 0.01, dtype=torch.float64)
+    unsure[:, [FRONT_WHEEL_CENTER, SEAT]] = 1.0  # ... and known to be unsure
+    pulled = (fit(bad, 0.01) - exact).abs().max(0).values  # trusted, they pull every parameter
+    kept = (fit(bad, unsure) - fit(sc["kp"], unsure)).abs().max(0).values
+    assert (pulled > 0).all() and (kept < 0.05 * pulled).all()
 
 
 def test_depth_ordered_pairs_settle_the_half_turn():

@@ -305,6 +305,29 @@ def test_axial_points_read_two_peaks_and_their_axis():
     assert (two[:, 0, 0] >= two[:, 1, 0]).all()  # canonical sign: the first point is to the right
 
 
+def test_heatmap_spread_is_the_blur_of_each_point():
+    from bike8d.kinematics.keypoints import FLIP_PAIRS
+    from bike8d.model.blocks import HeatmapKeypointDecoder as D
+
+    W, sd = 64, 0.05
+    xs = (2 * torch.arange(W, dtype=torch.float64) + 1) / W - 1
+
+    def blob(x, y):
+        g = torch.exp(-((xs[:, None] - y) ** 2 + (xs[None, :] - x) ** 2) / (2 * sd**2))
+        return g / g.sum()
+
+    p = torch.stack([blob(0.1 * k - 0.5, 0.3) for k in range(11)])[None]  # (1, 11, H, W)
+    p[0, 10] = 1.0 / W**2  # a flat map: the spread of a uniform density on (-1, 1)
+    for i, j in FLIP_PAIRS:  # each pair one two-peaked density, far apart: its spread is one peak's blur
+        p[0, i] = p[0, j] = (blob(-0.4, -0.2) + blob(0.5, 0.3)) / 2
+    logp = p.clamp_min(1e-300).log()
+    s = D.spread(logp, axial_pairs=True)[0]
+    assert torch.allclose(s[:10], torch.full((10,), sd, dtype=torch.float64), rtol=0.02), s
+    assert abs(float(s[10]) - 3**-0.5) < 0.01
+    plain = D.spread(logp, axial_pairs=False)[0]  # read as single points, the pairs look very unsure
+    assert (plain[[k for ij in FLIP_PAIRS for k in ij]] > 0.3).all()
+
+
 def test_order_by_logits_puts_the_nearer_point_first():
     from bike8d.model.network import order_by_logits
 
