@@ -107,12 +107,12 @@ def inference_overrides(model_cfg, items: list[str]):
     touch the weights. -> the new config."""
     import yaml
 
-    from bike8d.model.config import set_path
+    from bike8d.model.config import FIT_PREFIX, set_path
 
     for item in items:
         key, eq, value = item.partition("=")
         key = key.strip()
-        if not eq or not key.startswith("model.fit_"):
+        if not eq or not key.startswith("model." + FIT_PREFIX):
             raise Bike8dError(
                 f"--set {item!r}: evaluate takes only model.fit_* fields (KEY=VALUE), "
                 "e.g. model.fit_pose_prior=[30,15,0.5,15,1.5,0.05,0.04,0.5]"

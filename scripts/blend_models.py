@@ -4,8 +4,9 @@
     python scripts/blend_models.py A B --weight 0.75 --out BLEND.safetensors
 
 A and B are checkpoints or run folders of the same network, typically a model and its fine-tuned
-descendant (the renders-only model and the photo fine-tune: docs/results.md, "Blending the renders-only
-and the photo model"). The blend is a checkpoint like any other: `bike8d evaluate --checkpoint`,
+descendant (the renders-only model and the photo fine-tune: docs/results.md, "Twice the labelled
+photos, real batches more often, and blends in weight space"). Their test-time fits (model.fit_*) may
+differ: B's is kept. The blend is a checkpoint like any other: `bike8d evaluate --checkpoint`,
 `bike8d predict --checkpoint`, `benchmarks/real_photos.py --model`.
 """
 

@@ -19,6 +19,7 @@ from bike8d.data.loader import RealDataset, SyntheticDataset, kappa_mu, load_spl
 from bike8d.errors import Bike8dError
 from bike8d.evaluate import evaluate_checkpoint
 from bike8d.model.checkpoint import default_weights, read_checkpoint
+from bike8d.model.config import FIT_PREFIX, network_fields
 from bike8d.model.network import build_network
 from bike8d.predictor import Predictor
 from bike8d.train import Config, collate, load_config, real_step, synthetic_step, train
@@ -60,10 +61,6 @@ def full_run(sets, tmp_path_factory):
 
 
 # --- configs ---------------------------------------------------------------------------------------
-def _fields(model_cfg: dict, fit: bool) -> dict:
-    return {k: v for k, v in model_cfg.items() if k.startswith("fit_") == fit}
-
-
 @pytest.mark.parametrize("name", ["paper", "cpu", "quick", "wild", "photo"])
 def test_shipped_configs_load(name):
     cfg = load_config(ROOT / "configs" / f"{name}.yaml")
@@ -71,9 +68,12 @@ def test_shipped_configs_load(name):
     if name == "photo":  # the shipped model's network, so that train.init can start from it, and its
         # test-time fit (model.fit_*, which touches no weight; cpu.yaml's is the one for renders)
         cpu = vars(load_config(ROOT / "configs" / "cpu.yaml").model)
-        assert _fields(vars(cfg.model), fit=False) == _fields(cpu, fit=False) and cfg.train.init == "default"
+        photo = vars(cfg.model)
+        assert network_fields(photo) == network_fields(cpu) and cfg.train.init == "default"
         shipped = read_checkpoint(default_weights())[1]["config"]["model"]
-        assert _fields(vars(cfg.model), fit=True) == _fields(shipped, fit=True)
+        assert {k: v for k, v in photo.items() if k.startswith(FIT_PREFIX)} == {
+            k: v for k, v in shipped.items() if k.startswith(FIT_PREFIX)
+        }
     if name == "paper":
         assert (
             cfg.model.encoder,

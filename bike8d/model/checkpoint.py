@@ -18,7 +18,7 @@ from safetensors.torch import load_file, save_file
 
 from bike8d.atomic import atomic_path
 from bike8d.errors import Bike8dError
-from bike8d.model.config import to_dict, update
+from bike8d.model.config import network_fields, to_dict, update
 from bike8d.model.network import Bike8dNet, NetworkConfig, build_network
 
 FORMAT = "bike8d-checkpoint-1"
@@ -131,15 +131,19 @@ def blend_checkpoints(
     Weight-space interpolation between a model and its fine-tuned descendant (Wortsman et al. 2022,
     "Robust fine-tuning of zero-shot models"): weight 0 is A, 1 is B, between trades A's domain for B's.
     Floating-point tensors (batch-norm statistics included) are interpolated; integer ones (batch-norm
-    counters) are B's. The config is B's; "state" records the blend. Refused unless both checkpoints
-    build the same network (model config, kappa_mu, tensor names and shapes). -> the written metadata.
+    counters) are B's. The config is B's, its test-time fit (model.fit_*) included; "state" records the
+    blend. Refused unless both checkpoints build the same network (the model config but for the
+    test-time fit, kappa_mu, tensor names and shapes). -> the written metadata.
     """
     if not 0.0 <= weight <= 1.0:
         raise Bike8dError(f"blend weight {weight}: must lie in [0, 1]")
     ta, ma = read_checkpoint(path_a)
     tb, mb = read_checkpoint(path_b)
-    ca, cb = (to_dict(update(NetworkConfig(), m["config"].get("model", {}), m["path"])) for m in (ma, mb))
-    diff = sorted(k for k in ca if ca[k] != cb[k])
+    ca, cb = (
+        network_fields(to_dict(update(NetworkConfig(), m["config"].get("model", {}), m["path"])))
+        for m in (ma, mb)
+    )
+    diff = sorted(k for k in ca if ca[k] != cb[k])  # the test-time fit may differ: B's is kept
     if diff:
         raise Bike8dError(f"cannot blend {ma['path']} and {mb['path']}: their model configs differ in {diff}")
     if ma["kappa_mu"] != mb["kappa_mu"]:

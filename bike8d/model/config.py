@@ -12,6 +12,13 @@ from typing import Any
 
 from bike8d.errors import Bike8dError
 
+FIT_PREFIX = "fit_"  # NetworkConfig fields of the test-time fit: no weight depends on them
+
+
+def network_fields(model_cfg: dict) -> dict[str, Any]:
+    """A model config's fields that decide the network and its weights: all but the test-time fit's."""
+    return {k: v for k, v in model_cfg.items() if not k.startswith(FIT_PREFIX)}
+
 
 def to_dict(cfg) -> dict[str, Any]:
     """Dataclass (nested) -> plain dict of builtins."""

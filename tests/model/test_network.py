@@ -360,6 +360,10 @@ def test_blend_interpolates_weights_and_refuses_other_networks(tmp_path):
         x = inputs(2, cfg, seed=3)
         end, _ = load_model(tmp_path / "e.safetensors")
         assert torch.allclose(end(*x)["pose"], ref(*x)["pose"], atol=1e-6)
+    refit = tiny(fit_sigma_spread=0.08)  # another test-time fit, the same network: blended, B's fit kept
+    save_checkpoint(tmp_path / "f.safetensors", b, {"model": refit.__dict__})
+    blend_checkpoints(A, tmp_path / "f.safetensors", 0.5, tmp_path / "af.safetensors")
+    assert read_checkpoint(tmp_path / "af.safetensors")[1]["config"]["model"]["fit_sigma_spread"] == 0.08
     wide = tiny(conv_widths=[8, 24])
     save_checkpoint(tmp_path / "c.safetensors", build_network(wide, KMU), {"model": wide.__dict__})
     with pytest.raises(Bike8dError, match=r"model configs differ in \['conv_widths'\]"):
