@@ -25,7 +25,7 @@ from pathlib import Path
 
 from bike8d.atomic import write_json_atomic
 from bike8d.evaluate import inference_overrides
-from bike8d.model.checkpoint import default_weights, load_model, read_checkpoint, resolve, save_checkpoint
+from bike8d.model.checkpoint import default_weights, load_model, resolve, save_checkpoint
 from bike8d.model.config import to_dict, update
 from bike8d.model.network import NetworkConfig
 
@@ -41,11 +41,10 @@ def shipped_config(meta: dict, items: list[str]) -> dict:
     return config
 
 
-def write(ckpt: Path, config: dict, prov: dict) -> None:
-    model, _ = load_model(ckpt)
-    _, full = read_checkpoint(ckpt)
+def write(model, meta: dict, config: dict, prov: dict) -> None:
+    """`model` (with its checkpoint's metadata) as the default weights, under `config`, and `prov`."""
     dest = default_weights()
-    save_checkpoint(dest, model, config, state=full.get("state"))
+    save_checkpoint(dest, model, config, state=meta.get("state"))
     prov.update(weights=dest.name, bytes=os.path.getsize(dest), config=config)
     write_json_atomic(dest.with_suffix(".json"), prov, indent=1)
     print(f"wrote {dest} ({prov['bytes'] / 1e6:.1f} MB) and {dest.with_suffix('.json')}")
@@ -71,7 +70,7 @@ def main() -> None:
         if args.run or not (args.set and args.metrics and args.real_benchmark and args.why):
             ap.error("--reship takes no RUN and needs --set, --metrics, --real-benchmark and --why")
         ckpt = default_weights()
-        _, meta = read_checkpoint(ckpt)
+        model, meta = load_model(ckpt)
         prov = json.loads(ckpt.with_suffix(".json").read_text())
         metrics = json.loads(Path(args.metrics).read_text())
         prov["inference_changes"] = [*prov.get("inference_changes", []),
@@ -79,13 +78,12 @@ def main() -> None:
         prov["validation"] = {"split": "val of the data above", "backgrounds": args.backgrounds,
                               **{k: metrics.get(k) for k in VALIDATION_KEYS}}
         prov["real_photos"] = json.loads(Path(args.real_benchmark).read_text())
-        write(ckpt, shipped_config(meta, args.set), prov)
+        write(model, meta, shipped_config(meta, args.set), prov)
         return
     if not (args.run and args.data_command and args.train_command and args.commit):
         ap.error("RUN, --data-command, --train-command and --commit are required")
     run = Path(args.run)
-    ckpt = resolve(run)
-    _, meta = read_checkpoint(ckpt)
+    model, meta = load_model(resolve(run))
     metrics = json.loads((run / "metrics.json").read_text())
     summary = json.loads((run / "train_summary.json").read_text())
     prov = {
@@ -100,7 +98,7 @@ def main() -> None:
         prov["inference_changes"] = [{"made": today, "set": args.set, "why": "set when shipped"}]
     if args.real_benchmark:
         prov["real_photos"] = json.loads(Path(args.real_benchmark).read_text())
-    write(ckpt, shipped_config(meta, args.set), prov)
+    write(model, meta, shipped_config(meta, args.set), prov)
 
 
 if __name__ == "__main__":

@@ -169,17 +169,23 @@ class HeatmapKeypointDecoder(nn.Module):
         return cls.expectation(torch.softmax(logits.flatten(2).float(), -1).view_as(logits))
 
     @classmethod
+    def _moments(cls, p: torch.Tensor) -> tuple[torch.Tensor, ...]:
+        """Densities p (..., H, W) -> their means mx, my and covariances sxx, syy, sxy, each (...)."""
+        xs, ys = cls._grids(p)
+        px, py = p.sum(-2), p.sum(-1)  # (..., W), (..., H) marginals
+        mx, my = (px * xs).sum(-1), (py * ys).sum(-1)
+        dx, dy = xs - mx[..., None], ys - my[..., None]  # (..., W), (..., H)
+        sxx, syy = (px * dx**2).sum(-1), (py * dy**2).sum(-1)
+        sxy = (p * dy[..., :, None] * dx[..., None, :]).sum((-1, -2))
+        return mx, my, sxx, syy, sxy
+
+    @classmethod
     def axial_points(cls, p: torch.Tensor, eps: float = 1e-6) -> torch.Tensor:
         """Two points from one two-peaked density p (B, H, W): mean +- v, v along the principal axis of
         its covariance with |v|^2 = lambda_max - lambda_min (the isotropic blur of the peaks cancels).
         Two points +-v about their midpoint have covariance v v^T, so this is exact for them; the sign
         is canonical (v_x >= 0: the first point is the right one in the image). -> (B, 2, 2)."""
-        xs, ys = cls._grids(p)
-        px, py = p.sum(1), p.sum(2)  # (B, W), (B, H) marginals
-        mx, my = (px * xs).sum(-1), (py * ys).sum(-1)
-        dx, dy = xs - mx[:, None], ys - my[:, None]  # (B, W), (B, H)
-        sxx, syy = (px * dx**2).sum(-1), (py * dy**2).sum(-1)
-        sxy = (p * dy[:, :, None] * dx[:, None, :]).sum((-1, -2))
+        mx, my, sxx, syy, sxy = cls._moments(p)
         phi = 0.5 * torch.atan2(2 * sxy, sxx - syy)
         gap = torch.sqrt((sxx - syy) ** 2 + 4 * sxy**2 + eps**2) - eps  # lambda_max - lambda_min >= 0
         v = torch.sqrt(gap + eps**2)[:, None] * torch.stack([torch.cos(phi), torch.sin(phi)], -1)
@@ -193,15 +199,9 @@ class HeatmapKeypointDecoder(nn.Module):
 
         A single keypoint: sqrt(trace(cov) / 2). An axial pair's shared two-peaked density: sqrt of its
         covariance's smaller eigenvalue, the blur of each peak (the peaks' separation is the other)."""
-        p = logp.exp()
-        xs, ys = cls._grids(p)
-        px, py = p.sum(2), p.sum(3)  # (B, K, W), (B, K, H)
-        dx = xs - (px * xs).sum(-1, keepdim=True)
-        dy = ys - (py * ys).sum(-1, keepdim=True)
-        sxx, syy = (px * dx**2).sum(-1), (py * dy**2).sum(-1)
+        _, _, sxx, syy, sxy = cls._moments(logp.exp())
         std = torch.sqrt((sxx + syy) / 2)
         if axial_pairs:
-            sxy = (p * dy[..., :, None] * dx[..., None, :]).sum((-1, -2))
             small = (sxx + syy) / 2 - torch.sqrt(((sxx - syy) / 2) ** 2 + sxy**2)
             pair = torch.zeros(std.shape[-1], dtype=torch.bool, device=std.device)
             pair[[k for ij in FLIP_PAIRS for k in ij]] = True

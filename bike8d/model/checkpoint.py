@@ -49,22 +49,30 @@ def save_checkpoint(
         for k, v in model.state_dict().items()
         if not k.startswith(frozen)
     }
-    meta = {
-        "format": FORMAT,
-        "config": json.dumps(config),
-        "kappa_mu": json.dumps(model.kappa_mu.tolist()),
-        "state": json.dumps(state or {}),
-    }
+    extra = {}
     if optimizer is not None:
         sd = optimizer.state_dict()
         for i, st in sd["state"].items():
             for k, v in st.items():
                 tensors[f"optim.{i}.{k}"] = torch.as_tensor(v).detach().cpu().contiguous()
-        meta["optim_groups"] = json.dumps(sd["param_groups"])
+        extra["optim_groups"] = json.dumps(sd["param_groups"])
     if rng:
         tensors["rng.torch"] = torch.get_rng_state()
-    with atomic_path(path) as tmp:
+    _write(path, tensors, config, model.kappa_mu.tolist(), state or {}, extra)
+
+
+def _write(path, tensors: dict, config: dict, kappa_mu: list, state: dict, extra: dict | None = None) -> dict:
+    """The checkpoint file: tensors and the metadata of FORMAT, atomically. -> the metadata written."""
+    meta = {
+        "format": FORMAT,
+        "config": json.dumps(config),
+        "kappa_mu": json.dumps(kappa_mu),
+        "state": json.dumps(state),
+        **(extra or {}),
+    }
+    with atomic_path(Path(path)) as tmp:
         save_file(tensors, tmp, metadata=meta)
+    return meta
 
 
 def resolve(path: str | os.PathLike) -> Path:
@@ -156,15 +164,8 @@ def blend_checkpoints(
         f"model.{k}": torch.lerp(sa[k], v, weight).contiguous() if v.is_floating_point() else v
         for k, v in sb.items()
     }
-    meta = {
-        "format": FORMAT,
-        "config": json.dumps(mb["config"]),
-        "kappa_mu": json.dumps(mb["kappa_mu"]),
-        "state": json.dumps({"blend": {"a": ma["path"], "b": mb["path"], "weight": weight}}),
-    }
-    with atomic_path(Path(out)) as tmp:
-        save_file(tensors, tmp, metadata=meta)
-    return meta
+    return _write(out, tensors, mb["config"], mb["kappa_mu"],
+                  {"blend": {"a": ma["path"], "b": mb["path"], "weight": weight}})
 
 
 def load_optimizer(optimizer, tensors: dict[str, torch.Tensor], groups: list) -> None:
