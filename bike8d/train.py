@@ -45,7 +45,7 @@ from bike8d.model.checkpoint import (
     read_checkpoint,
     save_checkpoint,
 )
-from bike8d.model.config import set_path, to_dict, update
+from bike8d.model.config import network_fields, set_path, to_dict, update
 from bike8d.model.network import Bike8dNet, NetworkConfig, build_network
 
 log = logging.getLogger(__name__)
@@ -80,6 +80,7 @@ class TrainConfig:
     photo: float = 0.0  # probability of a camera's look on an item (exposure, blur, noise, JPEG, ...)
     clutter: float = 0.0  # probability of distractors behind and occluders in front of the bicycle
     mask_grey: float = 0.0  # probability of the background greyed by a segmenter-like mask (--segmenter)
+    clean: float = 0.0  # probability of an item with every lever above off, as the validation sees it
     frozen_samples: int = 0  # with a frozen crop encoder (model.encoder isnet): draw this many synthetic
     # items once and encode their crops once (OUT/encoded), then train over them; 0: every step anew
     frozen_real_passes: int = 10  # ... and the real set drawn this many times (flips, box kinds)
@@ -295,7 +296,8 @@ def init_weights(net: Bike8dNet, mc: NetworkConfig, path: str) -> None:
     for the old ones and zeros for the new, so the network starts as the checkpoint's."""
     tensors, meta = read_checkpoint(default_weights() if path == "default" else path)
     saved = config_from_dict(meta["config"], f"train.init {path}").model
-    diff = [k for k, v in to_dict(mc).items() if to_dict(saved).get(k) != v]
+    own, theirs = network_fields(to_dict(mc)), network_fields(to_dict(saved))  # the fit may differ
+    diff = [k for k, v in own.items() if theirs.get(k) != v]
     if [k for k in diff if k not in ENCODER_KEYS]:
         raise Bike8dError(f"train.init {path}: its model config differs in {', '.join(diff)}")
     if not diff:
@@ -319,7 +321,8 @@ def init_weights(net: Bike8dNet, mc: NetworkConfig, path: str) -> None:
 
 
 ITEM_KEYS = ("backgrounds", "background_photos", "augment_p", "augment_degrees", "background_scale",
-             "background_bank", "box_kind", "box_noise", "flip_p", "colour", "photo", "clutter", "mask_grey")
+             "background_bank", "box_kind", "box_noise", "flip_p", "colour", "photo", "clutter", "mask_grey",
+             "clean")
 # the train fields an item depends on: encoded items (train.frozen_samples) are kept only for the same
 
 
@@ -401,6 +404,7 @@ def train(cfg: Config, data: str, out: str, real: str | None = None, resume: boo
         box_kind=cfg.train.box_kind,
         box_noise=cfg.train.box_noise,
         background_photos=cfg.train.background_photos,
+        clean=cfg.train.clean,
         looks=Looks(colour=cfg.train.colour, photo=cfg.train.photo, clutter=cfg.train.clutter,
                     mask_grey=cfg.train.mask_grey),
     )

@@ -435,7 +435,7 @@ def test_init_starts_from_a_checkpoints_weights(full_run, sets, tmp_path):
     out, _, cfg = full_run
     src, _ = read_checkpoint(out / "best.safetensors")
     cfg0 = load_config(tiny_yaml(tmp_path / "t.yaml", epochs=1, max_steps=1, lr=1e-12, warmup_steps=0),
-                       [f"train.init={out}"])
+                       [f"train.init={out}", "model.fit_sigma_spread=0.08"])  # another fit: no weight's
     train(cfg0, synth, str(tmp_path / "ft"))
     got, _ = read_checkpoint(tmp_path / "ft" / "last.safetensors")
     names = [k for k in src if k.startswith("model.") and src[k].is_floating_point() and "running_" not in k]

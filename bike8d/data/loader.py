@@ -41,6 +41,7 @@ BOX_KINDS = ("cyclist", "bicycle", "either")  # train.box_kind: bbox, bbox_bicyc
 BOX_SCALE = 0.15  # side x (1 +- this)
 BOX_SHIFT = 0.10  # centre moved by +- this of the side, in x and y
 BOX_ASPECT = 0.10  # w / h x exp(+- this)
+CLEAN_STREAM = 7151  # the second key of an item's clean-or-not draw (train.clean)
 CONTEXT = 1.6  # a cached crop covers this many box sides, so jittered boxes can be cut from it
 
 
@@ -191,6 +192,9 @@ class SyntheticDataset(torch.utils.data.Dataset):
     "bicycle" (bbox_bicycle, SPEC §5) or "either" (half and half), and box_noise > 0 jitters the box
     as a detector would (jitter_box); then the cache keeps a CONTEXT-times larger crop and each item's
     crop is cut from it (geometry.crop.recrop).
+    clean: the probability an item is drawn as the validation sees it, every sim-to-real lever off: the
+    exact cyclist box, no UV rotation, none of `looks`, a procedural background. Its draw is a stream of
+    its own, so clean = 0 leaves every other item as it was (train.clean, docs/training.md).
     """
 
     def __init__(
@@ -211,12 +215,16 @@ class SyntheticDataset(torch.utils.data.Dataset):
         box_noise: float = 0.0,
         looks: Looks | None = None,
         background_photos: float = 1.0,
+        clean: float = 0.0,
     ):
         check_samples(samples, root, synthetic=True)
+        if not 0.0 <= clean <= 1.0:
+            raise Bike8dError(f"train.clean: a probability in [0, 1], got {clean}")
         check_box_kind(box_kind)
         if not 0.0 <= box_noise <= 2.0:
             raise Bike8dError(f"train.box_noise: must be in [0, 2] (1 = detector-like), got {box_noise}")
         self.box_kind, self.box_noise, self.looks = box_kind, box_noise, looks or Looks()
+        self.clean = clean if augment else 0.0
         self._context = augment and (box_noise > 0 or box_kind != "cyclist")
         self.samples, self.crop_size, self.image_size = list(samples), crop_size, image_size
         self.backgrounds = composite.Backgrounds(backgrounds, background_photos if augment else 1.0)
@@ -268,13 +276,15 @@ class SyntheticDataset(torch.utils.data.Dataset):
         s = self.samples[index]
         rng = np.random.default_rng(seed)
         fg_crop, fg_full, W, H = self._cache[index] if self._cache is not None else self._foreground(index)
+        clean = self.clean > 0 and np.random.default_rng([seed, CLEAN_STREAM]).random() < self.clean
+        augment = self.augment and not clean
         box = None
         if self._context:
-            box = self._box(s, rng, W, H)
+            box = np.asarray(s.bbox, np.float64) if clean else self._box(s, rng, W, H)
             fg_crop = recrop(fg_crop, context_box(s.bbox), box, self.crop_size)
         item = _targets(s, W, H, self.crop_size, flip=False, box=box)
         box = item["box"].double().numpy()
-        if self.augment and self.augment_p > 0:  # the same draw for both views
+        if augment and self.augment_p > 0:  # the same draw for both views
             aug_seed = int(rng.integers(2**63))
             fg_crop = composite.appearance_augment(
                 fg_crop, np.random.default_rng(aug_seed), p=self.augment_p, max_degrees=self.augment_degrees
@@ -282,11 +292,14 @@ class SyntheticDataset(torch.utils.data.Dataset):
             fg_full = composite.appearance_augment(
                 fg_full, np.random.default_rng(aug_seed), p=self.augment_p, max_degrees=self.augment_degrees
             )
-        bg = np.ascontiguousarray(self._background(rng, W, H))  # (bh, bw, 3)
+        if clean:
+            bg = composite.procedural_background(rng, *self._bg_size(W, H))
+        else:
+            bg = np.ascontiguousarray(self._background(rng, W, H))  # (bh, bw, 3)
         k = bg.shape[1] / W  # background pixels per image pixel
         bg_crop = warp_crop(bg, box * k, self.crop_size)  # zeros outside the image, as the crop
         bg_full = cv2.resize(bg, (self.image_size, self.image_size), interpolation=cv2.INTER_AREA)
-        if self.augment and self.looks.any:
+        if augment and self.looks.any:
             crop, image = self._looks(np.random.default_rng(int(rng.integers(2**63))), fg_crop, fg_full,
                                       bg_crop, bg_full, box, W)
         else:

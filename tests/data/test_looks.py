@@ -6,10 +6,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import torch
+from PIL import Image
 
 from bike8d.data import looks
 from bike8d.data.loader import RealDataset, SyntheticDataset, load_split
 from bike8d.errors import Bike8dError
+from bike8d.geometry.crop import warp_crop
 from tests.model.toydata import make_real_set, make_synthetic_set
 
 
@@ -123,3 +125,33 @@ def test_real_items_take_the_box_kind(tmp_path):
     bic = RealDataset(s, real, 40, 24, flip_p=0.0, box_kind="bicycle")[(0, 0)]
     np.testing.assert_allclose(cyc["box"].numpy(), s[0].bbox, rtol=1e-6)
     np.testing.assert_allclose(bic["box"].numpy(), s[0].bbox_bicycle, rtol=1e-6)
+
+
+def test_clean_items_have_every_lever_off(synth):
+    """train.clean: a clean item has the exact cyclist box, no looks and a procedural background; the
+    draw is its own stream, so clean = 0 leaves every item as it was; about `clean` of the items are."""
+    _, s = load_split(synth, "train", synthetic=True)
+    levers = dict(augment_p=1.0, augment_degrees=180.0, cache=True, box_kind="either", box_noise=1.0,
+                  looks=looks.Looks(colour=1.0, photo=1.0, clutter=1.0, mask_grey=1.0))
+    with pytest.raises(Bike8dError, match="train.clean"):
+        SyntheticDataset(s, synth, 40, 24, clean=1.5, **levers)
+    base = SyntheticDataset(s, synth, 40, 24, **levers)
+    off = SyntheticDataset(s, synth, 40, 24, clean=0.0, **levers)
+    on = SyntheticDataset(s, synth, 40, 24, clean=1.0, **levers)
+    plain = SyntheticDataset(s, synth, 40, 24, augment_p=0.0, cache=True)
+    for i, seed in ((0, 3), (1, 7), (2, 11)):
+        assert torch.equal(off[(i, seed)]["crop"], base[(i, seed)]["crop"])  # clean = 0: bit-identical
+        a, p = on[(i, seed)], plain[(i, seed)]
+        np.testing.assert_allclose(a["box"].numpy(), s[i].bbox, rtol=1e-6)  # the exact cyclist box
+        for k in ("kp2d", "vis", "pose"):
+            assert torch.equal(a[k], p[k])
+        assert not np.allclose(base[(i, seed)]["box"].numpy(), s[i].bbox)  # the levers jitter it
+        # The foreground's pixels are the plain render's (the crop cut from the cached context, so
+        # resampled once more: close, not equal), wherever the render is opaque.
+        alpha = warp_crop(np.asarray(Image.open(s[i].file_name).convert("RGBA")), s[i].bbox, 40)[..., 3]
+        fg = torch.from_numpy(alpha == 255)
+        diff = (a["crop"].float() - p["crop"].float()).abs().permute(1, 2, 0)[fg]
+        assert diff.mean() < 8
+    part = SyntheticDataset(s, synth, 40, 24, clean=0.3, **levers)
+    exact = [np.allclose(part[(0, seed)]["box"].numpy(), s[0].bbox, rtol=1e-6) for seed in range(200)]
+    assert 0.2 < np.mean(exact) < 0.4
