@@ -155,3 +155,20 @@ def test_clean_items_have_every_lever_off(synth):
     part = SyntheticDataset(s, synth, 40, 24, clean=0.3, **levers)
     exact = [np.allclose(part[(0, seed)]["box"].numpy(), s[0].bbox, rtol=1e-6) for seed in range(200)]
     assert 0.2 < np.mean(exact) < 0.4
+
+
+def test_clean_items_take_procedural_backgrounds(synth, tmp_path):
+    """A clean item's background is a procedural scene even where every other background is a photo."""
+    _, s = load_split(synth, "train", synthetic=True)
+    (tmp_path / "bg").mkdir()
+    Image.new("RGB", (64, 64), (255, 0, 0)).save(tmp_path / "bg" / "red.png")
+    kw = dict(backgrounds=str(tmp_path / "bg"), background_photos=1.0, augment_p=0.0)
+
+    def pixels(ds):
+        return ds[(0, 3)]["image"].permute(1, 2, 0).reshape(-1, 3)
+
+    photo = pixels(SyntheticDataset(s, synth, 40, 24, **kw))
+    clean = pixels(SyntheticDataset(s, synth, 40, 24, clean=1.0, **kw))
+    red = torch.tensor([255, 0, 0], dtype=photo.dtype)
+    assert (photo == red).all(1).float().mean() > 0.5  # the photo behind most of the image
+    assert (clean == red).all(1).float().mean() < 0.01
