@@ -45,7 +45,7 @@ from bike8d.model.checkpoint import (
     read_checkpoint,
     save_checkpoint,
 )
-from bike8d.model.config import network_fields, set_path, to_dict, update
+from bike8d.model.config import network_differences, set_path, to_dict, update
 from bike8d.model.network import Bike8dNet, NetworkConfig, build_network
 
 log = logging.getLogger(__name__)
@@ -296,8 +296,7 @@ def init_weights(net: Bike8dNet, mc: NetworkConfig, path: str) -> None:
     for the old ones and zeros for the new, so the network starts as the checkpoint's."""
     tensors, meta = read_checkpoint(default_weights() if path == "default" else path)
     saved = config_from_dict(meta["config"], f"train.init {path}").model
-    own, theirs = network_fields(to_dict(mc)), network_fields(to_dict(saved))  # the fit may differ
-    diff = [k for k, v in own.items() if theirs.get(k) != v]
+    diff = network_differences(to_dict(mc), to_dict(saved))  # the test-time fit may differ
     if [k for k in diff if k not in ENCODER_KEYS]:
         raise Bike8dError(f"train.init {path}: its model config differs in {', '.join(diff)}")
     if not diff:

@@ -25,9 +25,8 @@ from pathlib import Path
 
 from bike8d.atomic import write_json_atomic
 from bike8d.evaluate import inference_overrides
-from bike8d.model.checkpoint import default_weights, load_model, resolve, save_checkpoint
-from bike8d.model.config import to_dict, update
-from bike8d.model.network import NetworkConfig
+from bike8d.model.checkpoint import default_weights, load_model, model_config, resolve, save_checkpoint
+from bike8d.model.config import to_dict
 
 VALIDATION_KEYS = ("n", "mae", "mae_sym", "add", "ar3d", "recall")
 
@@ -36,8 +35,7 @@ def shipped_config(meta: dict, items: list[str]) -> dict:
     """The checkpoint's run config with --set model.fit_* changes applied."""
     config = dict(meta["config"])
     if items:
-        model_cfg = update(NetworkConfig(), config.get("model", {}), meta["path"])
-        config["model"] = to_dict(inference_overrides(model_cfg, items))
+        config["model"] = to_dict(inference_overrides(model_config(meta), items))
     return config
 
 

@@ -18,7 +18,7 @@ from safetensors.torch import load_file, save_file
 
 from bike8d.atomic import atomic_path
 from bike8d.errors import Bike8dError
-from bike8d.model.config import network_fields, to_dict, update
+from bike8d.model.config import network_differences, to_dict, update
 from bike8d.model.network import Bike8dNet, NetworkConfig, build_network
 
 FORMAT = "bike8d-checkpoint-1"
@@ -106,11 +106,15 @@ def read_checkpoint(path: str | os.PathLike) -> tuple[dict[str, torch.Tensor], d
     return tensors, meta
 
 
+def model_config(meta: dict) -> NetworkConfig:
+    """The network config of a checkpoint's metadata (read_checkpoint)."""
+    return update(NetworkConfig(), meta["config"].get("model", {}), f"checkpoint {meta['path']}: model")
+
+
 def load_model(path: str | os.PathLike, device: str | torch.device = "cpu") -> tuple[Bike8dNet, dict]:
     """Rebuild the network of a checkpoint and load its weights. -> (model in eval mode, metadata)."""
     tensors, meta = read_checkpoint(path)
-    cfg = update(NetworkConfig(), meta["config"].get("model", {}), f"checkpoint {meta['path']}: model")
-    model = build_network(cfg, torch.tensor(meta["kappa_mu"]))
+    model = build_network(model_config(meta), torch.tensor(meta["kappa_mu"]))
     load_weights(model, tensors, meta["path"])
     return model.to(device).eval(), meta
 
@@ -147,11 +151,7 @@ def blend_checkpoints(
         raise Bike8dError(f"blend weight {weight}: must lie in [0, 1]")
     ta, ma = read_checkpoint(path_a)
     tb, mb = read_checkpoint(path_b)
-    ca, cb = (
-        network_fields(to_dict(update(NetworkConfig(), m["config"].get("model", {}), m["path"])))
-        for m in (ma, mb)
-    )
-    diff = sorted(k for k in ca if ca[k] != cb[k])  # the test-time fit may differ: B's is kept
+    diff = sorted(network_differences(*(to_dict(model_config(m)) for m in (ma, mb))))  # B's fit is kept
     if diff:
         raise Bike8dError(f"cannot blend {ma['path']} and {mb['path']}: their model configs differ in {diff}")
     if ma["kappa_mu"] != mb["kappa_mu"]:

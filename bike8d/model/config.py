@@ -20,6 +20,12 @@ def network_fields(model_cfg: dict) -> dict[str, Any]:
     return {k: v for k, v in model_cfg.items() if not k.startswith(FIT_PREFIX)}
 
 
+def network_differences(a: dict, b: dict) -> list[str]:
+    """The network fields (network_fields) in which two model configs differ, in a's order."""
+    theirs = network_fields(b)
+    return [k for k, v in network_fields(a).items() if theirs.get(k) != v]
+
+
 def to_dict(cfg) -> dict[str, Any]:
     """Dataclass (nested) -> plain dict of builtins."""
     return dataclasses.asdict(cfg)
