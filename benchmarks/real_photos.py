@@ -50,6 +50,7 @@ from bike8d.photos.images import camera_for, load_image
 from bike8d.predictor import Predictor
 
 KINDS = {"cyclist": "bbox", "bicycle": "bbox_bicycle"}
+LABELLINGS = ("first", "second", "mean")  # which labels of the held-out part a model is scored against
 SMALL_PX = 150  # bicycles whose own box's longer side is under this are "small" (KITTI-like street scenes)
 COMMITTED = os.path.join(os.path.dirname(os.path.abspath(__file__)), "real_dev", "images")
 TILE = 240
@@ -67,6 +68,36 @@ def either_way_round(uv: np.ndarray, kp: np.ndarray, d: np.ndarray, side_px: flo
         swapped = np.linalg.norm(uv[[j, i]] - kp[[i, j], :2], axis=1) / side_px
         if swapped[m].sum() < d[[i, j]][m].sum():
             out[[i, j]] = swapped
+    return out
+
+
+def labelled_as(anns: list[dict], labels: str) -> list[dict]:
+    """The annotations scored against the first labelling (as they are), the independent second one
+    (`keypoints_second`, `heading_deg_second`, `view_second`: scripts/real_dev.py), or the mean of both
+    (each keypoint placed by both at its mean position, by one alone where it is; the heading the
+    circular mean, the first's where the two are more than 90° apart; the first's view)."""
+    if labels == "first":
+        return anns
+    missing = [a["id"] for a in anns if "keypoints_second" not in a]
+    if missing:
+        raise SystemExit(f"--labels {labels}: annotations {missing} have no second labelling "
+                         "(labels.json `second`)")
+    out = []
+    for a in anns:
+        k1 = np.asarray(a["keypoints"], float).reshape(-1, 3)
+        k2 = np.asarray(a["keypoints_second"], float).reshape(-1, 3)
+        if labels == "second":
+            out.append({**a, "keypoints": k2.ravel().tolist(), "heading_deg": a["heading_deg_second"],
+                        "view": a["view_second"]})
+            continue
+        both = (k1[:, 2] > 0) & (k2[:, 2] > 0)
+        k = np.where((k1[:, 2] > 0)[:, None], k1, k2)  # whichever placed it, the first where both did
+        k[both, :2] = (k1[both, :2] + k2[both, :2]) / 2
+        h1, h2 = np.radians(a["heading_deg"]), np.radians(a["heading_deg_second"])
+        heading = a["heading_deg"]
+        if np.cos(h1 - h2) > 0:
+            heading = float(np.degrees(np.arctan2(np.sin(h1) + np.sin(h2), np.cos(h1) + np.cos(h2))))
+        out.append({**a, "keypoints": k.ravel().tolist(), "heading_deg": heading})
     return out
 
 
@@ -256,20 +287,31 @@ def main() -> None:
                     help="override a test-time fit setting, as `bike8d evaluate --set` (repeatable)")
     ap.add_argument("--committed-only", action="store_true",
                     help="only the photos committed in benchmarks/real_dev/images (a sheet to publish)")
+    ap.add_argument("--labels", default="first", choices=LABELLINGS,
+                    help="score against the first labelling (default), the independent second one of the "
+                         "held-out part, or the mean of both (benchmarks/label_agreement.py)")
+    ap.add_argument("--rescore", metavar="OUT_EARLIER",
+                    help="no model run: score an earlier --out's predictions again (e.g. other --labels)")
     args = ap.parse_args()
     if args.compare:
         return compare(*args.compare)
-    if not (args.data and args.out):
-        ap.error("--data and --out are required (or --compare OUT_A OUT_B)")
+    if not (args.data and (args.out or args.rescore)):
+        ap.error("--data and --out (or --rescore) are required (or --compare OUT_A OUT_B)")
     doc = json.load(open(os.path.join(args.data, ANNOTATIONS)))
+    if args.rescore:
+        earlier = json.load(open(os.path.join(args.rescore, "metrics.json")))
+        args.split, args.fov = earlier["split"], earlier["fov"]
     anns = [a for a in doc["annotations"] if args.split == "all" or a.get("split", "val") == args.split]
     if args.committed_only:
         names = {im["id"]: im["file_name"] for im in doc["images"]}
         anns = [a for a in anns if os.path.isfile(os.path.join(COMMITTED, names[a["image_id"]]))]
     if not anns:
         raise SystemExit(f"{args.data}: no bicycles in split {args.split!r}")
+    anns = labelled_as(anns, args.labels)
     used = {a["image_id"] for a in anns}
     images = {im["id"]: im for im in doc["images"] if im["id"] in used}
+    if args.rescore:
+        return rescore(args, anns, images, earlier)
     kw = {"flip": args.flip or None}  # None: the model's own setting
     pred = Predictor.from_checkpoint(args.model, **kw) if args.model else Predictor.from_pretrained(**kw)
     pred.model.cfg = inference_overrides(pred.model.cfg, args.set)
@@ -284,20 +326,13 @@ def main() -> None:
         seen = {i: seg.suppress(rgb, cached_mask(seg, rgb, args.masks, images[i]["file_name"]))
                 for i, rgb in seen.items()}
     metrics, tiles = {"model": pred.meta.get("path"), "segmenter": args.segmenter, "fov": args.fov,
-                      "split": args.split, "flip": args.flip, "set": args.set,
+                      "split": args.split, "flip": args.flip, "set": args.set, "labels": args.labels,
                       "photos": len(images)}, []
+    cams = [Ks[a["image_id"]] for a in anns]
     for kind, field in KINDS.items():
         items = [(seen[a["image_id"]], [a[field]], Ks[a["image_id"]], a["image_id"]) for a in anns]
         preds = [r[0] for r in pred.predict_many(items)]
-        cams = [Ks[a["image_id"]] for a in anns]
-        metrics[kind] = score(preds, anns, cams)
-        groups = {"small": [], "large": []}
-        for i, a in enumerate(anns):
-            groups["small" if max(a["bbox_bicycle"][2:]) < SMALL_PX else "large"].append(i)
-        metrics[kind]["by_size"] = {
-            name: score([preds[i] for i in idx], [anns[i] for i in idx], [cams[i] for i in idx])
-            for name, idx in groups.items() if idx
-        }
+        metrics[kind] = score_by_size(preds, anns, cams)
         write_json_atomic(os.path.join(args.out, f"predictions_{kind}.json"), preds)
         if kind == "cyclist":
             tiles = [tile(photos[a["image_id"]].rgb, p, Ks[a["image_id"]], a) for p, a in zip(preds, anns)]
@@ -307,7 +342,49 @@ def main() -> None:
     for k, t in enumerate(tiles):
         sheet.paste(t, ((k % cols) * TILE, (k // cols) * TILE))
     sheet.save(os.path.join(args.out, "sheet.png"))
-    print(f"{len(anns)} bicycles in {len(images)} photos (split {args.split}); model {metrics['model']}\n")
+    report(metrics, len(anns), len(images))
+    print(f"wrote {args.out}/metrics.json, {args.out}/sheet.png")
+
+
+def score_by_size(preds: list[dict], anns: list[dict], cams: list[Camera]) -> dict:
+    """score(), and score() again on the small bicycles and on the others (`by_size`)."""
+    out = score(preds, anns, cams)
+    groups = {"small": [], "large": []}
+    for i, a in enumerate(anns):
+        groups["small" if max(a["bbox_bicycle"][2:]) < SMALL_PX else "large"].append(i)
+    out["by_size"] = {
+        name: score([preds[i] for i in idx], [anns[i] for i in idx], [cams[i] for i in idx])
+        for name, idx in groups.items() if idx
+    }
+    return out
+
+
+def rescore(args, anns: list[dict], images: dict, earlier: dict) -> None:
+    """`--rescore`: an earlier output's predictions (one a bicycle, in the annotations' order) scored
+    against `--labels`, through the photos' cameras as that run chose them; with --out, its metrics.json."""
+    cams = {}
+    for i, im in images.items():
+        photo = load_image(os.path.join(args.data, im["file_name"]))
+        cams[i] = Camera(K=camera_for(photo, fov=None if photo.focal_35mm else args.fov)[0],
+                         width=photo.width, height=photo.height)
+    metrics = {**earlier, "labels": args.labels, "rescored": args.rescore}
+    for kind in KINDS:
+        preds = json.load(open(os.path.join(args.rescore, f"predictions_{kind}.json")))
+        if len(preds) != len(anns):
+            raise SystemExit(f"{args.rescore}/predictions_{kind}.json: {len(preds)} predictions for "
+                             f"{len(anns)} bicycles of split {args.split!r} (another dev set?)")
+        metrics[kind] = score_by_size(preds, anns, [cams[a["image_id"]] for a in anns])
+    report(metrics, len(anns), len(images))
+    if args.out:
+        write_json_atomic(os.path.join(args.out, "metrics.json"), metrics, indent=1)
+        print(f"wrote {args.out}/metrics.json")
+
+
+def report(metrics: dict, n: int, photos: int) -> None:
+    """The markdown table and the per-view and per-size lines of one output's metrics."""
+    labels = metrics.get("labels", "first")
+    print(f"{n} bicycles in {photos} photos (split {metrics['split']}, labels {labels}); "
+          f"model {metrics['model']}\n")
     print(
         "| box | facing side (side, 3/4) | front vs rear | median heading error (90 % interval) | within 45° "
         "| PCK@0.1 pose / net | PCK@0.2 pose / net | PCK@0.1 pose / net, pairs either way |"
@@ -332,7 +409,6 @@ def main() -> None:
             name: f"n {m['n']}, heading {m['heading_error_median']:.0f}°, PCK@0.1 "
                   f"{100 * m['pck0.1_pose']:.0f} / {100 * m['pck0.1_net']:.0f} %"
             for name, m in metrics[kind]["by_size"].items()})
-    print(f"wrote {args.out}/metrics.json, {args.out}/sheet.png")
 
 
 if __name__ == "__main__":

@@ -2,6 +2,7 @@
 """Build the real-photo dev set (benchmarks/real_dev/) as a SPEC §5 dataset folder in a cache.
 
     python scripts/real_dev.py [--out ~/.cache/bike8d/real_dev] [--images DIR ...] [--merge LABELS.json ...]
+        [--merge-second SECOND.json ...]
 
 `benchmarks/real_dev/labels.json` is the source of truth: per photo its source (repository, path, commit,
 licence, author), the scale it was stored at, and per bicycle the boxes, view, coarse heading and the
@@ -11,10 +12,14 @@ URL (raw.githubusercontent.com at the recorded commit, resized by the recorded s
 is checked against its recorded sha256, so a photo that differs from the labelled one is refused.
 
 Writes OUT/annotations.json (SPEC §5: `bbox` = bicycle and rider, `bbox_bicycle`, plus the fields
-`view`, `heading_deg`, `rider`, `bike_type` of each annotation and `source`, `licence` of each image)
+`view`, `heading_deg`, `rider`, `bike_type` of each annotation and `source`, `licence` of each image;
+where labels.json has a bicycle's independent second labelling, `keypoints_second`, `heading_deg_second`
+and `view_second`)
 and OUT/<file_name> for every photo found; says which are missing. `--merge FILE...` first adds a
 labeller's photos (same layout as labels.json, without sha256) to labels.json, replacing photos of the
-same file name and recording each photo's sha256 from its image file.
+same file name and recording each photo's sha256 from its image file; `--merge-second FILE...` adds a
+second labeller's independent points, view and heading to bicycles already labelled (their `second`;
+benchmarks/label_agreement.py compares the two).
 """
 
 from __future__ import annotations
@@ -29,12 +34,13 @@ import sys
 import urllib.request
 from pathlib import Path
 
-from bike8d.atomic import write_json_atomic
+from bike8d.atomic import write_json_atomic, write_text_atomic
 from bike8d.data.coco import ANNOTATIONS, CATEGORY
 from bike8d.kinematics.keypoints import NAMES
 
 ROOT = Path(__file__).resolve().parent.parent / "benchmarks" / "real_dev"
 LABELS = ROOT / "labels.json"
+VIEWS = ("side", "three_quarter", "front", "rear")
 
 
 def sha256(path: Path) -> str:
@@ -65,8 +71,35 @@ def merge(parts: list[Path], dirs: list[Path]) -> None:
         if p["sha256"] in seen:
             sys.exit(f"{p['file_name']} is the same photo as {seen[p['sha256']]}")
         seen[p["sha256"]] = p["file_name"]
-    LABELS.write_text(json.dumps(photos, indent=1) + "\n")
+    write_text_atomic(LABELS, json.dumps(photos, indent=1) + "\n")
     print(f"{LABELS}: {len(photos)} photos, {sum(len(p['bicycles']) for p in photos)} bicycles")
+
+
+def merge_second(parts: list[Path]) -> None:
+    """Add independent second labellings to labels.json's bicycles: each part a list of {file_name,
+    bicycles: [{index (the bicycle's place in the photo's list), view, heading_deg, keypoints}]}."""
+    photos = json.loads(LABELS.read_text())
+    by_name = {p["file_name"]: p for p in photos}
+    n = 0
+    for part in parts:
+        for entry in json.loads(part.read_text()):
+            photo = by_name.get(entry["file_name"])
+            if photo is None:
+                sys.exit(f"{part}: {entry['file_name']}: no such photo in {LABELS}")
+            for b in entry["bicycles"]:
+                i = b["index"]
+                if not 0 <= i < len(photo["bicycles"]):
+                    sys.exit(f"{part}: {entry['file_name']}: bicycle index {i} out of range "
+                             f"(the photo has {len(photo['bicycles'])})")
+                if list(b["keypoints"]) != list(NAMES):
+                    sys.exit(f"{part}: {entry['file_name']} bicycle {i}: keypoints must name {list(NAMES)}")
+                if b["view"] not in VIEWS or not -180 <= b["heading_deg"] <= 180:
+                    sys.exit(f"{part}: {entry['file_name']} bicycle {i}: view {b['view']!r} / heading "
+                             f"{b['heading_deg']} (views {VIEWS}, heading in [-180, 180])")
+                photo["bicycles"][i]["second"] = {k: b[k] for k in ("view", "heading_deg", "keypoints")}
+                n += 1
+    write_text_atomic(LABELS, json.dumps(photos, indent=1) + "\n")
+    print(f"{LABELS}: {n} second labellings added")
 
 
 def fetch(p: dict, dest: Path) -> bool:
@@ -84,6 +117,11 @@ def fetch(p: dict, dest: Path) -> bool:
         im = im.resize((p["width"], p["height"]), Image.LANCZOS)
     im.save(dest, quality=90)
     return True
+
+
+def flat_keypoints(named: dict) -> list:
+    """SPEC §5's flat [u, v, vis] * 11 from a labels.json {name: [u, v, vis]} (unplaced: zeros)."""
+    return [v for n in NAMES for v in (named[n] if named[n][2] else [0, 0, 0])]
 
 
 def coco(photos: list[dict], present: set[str]) -> dict:
@@ -105,8 +143,14 @@ def coco(photos: list[dict], present: set[str]) -> dict:
             }
         )
         for b in p["bicycles"]:
-            kp = [v for n in NAMES for v in (b["keypoints"][n] if b["keypoints"][n][2] else [0, 0, 0])]
+            kp = flat_keypoints(b["keypoints"])
             box = b["bbox_cyclist"] if b.get("bbox_cyclist") else b["bbox_bicycle"]
+            second = b.get("second")  # an independent second labelling (held-out part)
+            extra = {} if not second else {
+                "keypoints_second": flat_keypoints(second["keypoints"]),
+                "heading_deg_second": second["heading_deg"],
+                "view_second": second["view"],
+            }
             anns.append(
                 {
                     "id": len(anns) + 1,
@@ -123,6 +167,7 @@ def coco(photos: list[dict], present: set[str]) -> dict:
                     "rider": b["rider"],
                     "bike_type": b.get("bike_type"),
                     "split": p.get("split", "val"),
+                    **extra,
                 }
             )
     return {
@@ -145,11 +190,21 @@ def main() -> None:
         metavar="FILE",
         help="add these labelling files to labels.json first",
     )
+    ap.add_argument(
+        "--merge-second",
+        nargs="+",
+        type=Path,
+        default=[],
+        metavar="FILE",
+        help="add these independent second labellings of labelled bicycles to labels.json first",
+    )
     ap.add_argument("--no-fetch", action="store_true", help="never download")
     args = ap.parse_args()
     dirs = [Path(d) for d in args.images]
     if args.merge:
         merge(args.merge, dirs)
+    if args.merge_second:
+        merge_second(args.merge_second)
     photos = json.loads(LABELS.read_text())
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)

@@ -166,3 +166,110 @@ def test_benchmark_paired_comparison_known_values(bench):
     assert res["pck0.1_net"]["difference"] == pytest.approx(1 / 11) and res["pck0.1_net"]["a_better"] == 1.0
     with pytest.raises(SystemExit, match="different bicycles"):
         bench.paired(_per(errors[:26], hits[:26]), b)
+
+
+def _twice_labelled(offsets, heading2=(10, 90), view2=("side", "front")):
+    """Two annotations labelled twice: the first labelling all 11 points at (100, 100) on a 100 px box,
+    the second each point moved right by offsets[j] px (None: not placed), headings 0 / 90 first."""
+    first = [[100.0, 100.0, 2]] * 11
+    second = [[100.0 + o, 100.0, 2] if o is not None else [0.0, 0.0, 0] for o in offsets]
+    return [
+        {"id": i + 1, "heading_deg": h, "view": v, "keypoints": sum(first, []),
+         "bbox_bicycle": [0, 0, 100, 60], "keypoints_second": sum(second, []), "heading_deg_second": h2,
+         "view_second": v2}
+        for i, (h, v, h2, v2) in enumerate(zip((0, 90), ("side", "front"), heading2, view2))
+    ]
+
+
+@pytest.fixture(scope="module")
+def agree():
+    path = ROOT / "benchmarks" / "label_agreement.py"
+    spec = importlib.util.spec_from_file_location("label_agreement", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_label_agreement_known_values(agree):
+    # 4 points 3 px apart, 4 points 8 px, 2 points 15 px (of a 100 px side), one the second did not place
+    offsets = [3, 3, 3, 3, 8, 8, 8, 8, 15, 15, None]
+    m = agree.agreement(_twice_labelled(offsets, heading2=(-170, 60), view2=("side", "rear")), draws=200)
+    assert m["per_keypoint"]["left_handle"]["median"] == pytest.approx(0.03)
+    assert m["per_keypoint"]["rear_wheel_center"] == {
+        "first": 2, "second": 0, "both": 0, "median": None, "within0.05": None, "within0.1": None,
+        "within0.2": None}
+    assert m["both_placed"]["within0.05"] == pytest.approx(0.4) and m["both_placed"]["within0.1"] == 0.8
+    # the benchmark's count against the first: 22 placed, 16 within 0.1, the unplaced pair are misses
+    assert m["pck0.1_against_first"] == pytest.approx(16 / 22)
+    assert m["pck0.2_against_first"] == pytest.approx(20 / 22)
+    assert m["pck0.1_against_second"] == pytest.approx(16 / 20)  # the second placed 20
+    assert m["pck0.1_against_first_ci90"] == pytest.approx([16 / 22] * 2)  # the same on every bicycle
+    h = m["heading"]  # 0 vs -170: 170 apart, the other side; 90 vs 60: 30 apart, both coming
+    assert h["median"] == pytest.approx(100.0) and h["max"] == pytest.approx(170.0)
+    assert h["facing_side_same"] == [0, 1] and h["front_rear_same"] == [1, 1]
+    assert m["views_same"] == 1
+    with pytest.raises(ValueError, match=r"annotations \[7\] have no second labelling"):
+        agree.agreement([{"id": 7, "keypoints": []}])
+
+
+def test_benchmark_scores_against_the_second_or_the_mean_labelling(bench):
+    anns = _twice_labelled([10] * 10 + [None], heading2=(20, -170))
+    second = bench.labelled_as(anns, "second")
+    assert second[0]["keypoints"][:3] == [110.0, 100.0, 2] and second[0]["keypoints"][-3:] == [0.0, 0.0, 0]
+    assert second[1]["heading_deg"] == -170 and second[1]["view"] == "front"
+    mean = bench.labelled_as(anns, "mean")
+    k = np.asarray(mean[0]["keypoints"]).reshape(-1, 3)
+    assert k[0].tolist() == [105.0, 100.0, 2]  # placed by both: halfway
+    assert k[10].tolist() == [100.0, 100.0, 2]  # by the first alone: where it put it
+    assert mean[0]["heading_deg"] == pytest.approx(10.0)  # 0 and 20
+    assert mean[1]["heading_deg"] == 90  # 90 and -170 are more than 90 apart: the first's
+    assert bench.labelled_as(anns, "first") is anns
+    with pytest.raises(SystemExit, match=r"annotations \[3\] have no second labelling"):
+        bench.labelled_as([{"id": 3, "keypoints": []}], "mean")
+
+
+def test_dev_set_carries_the_second_labelling(tmp_path):
+    spec = importlib.util.spec_from_file_location("real_dev", ROOT / "scripts" / "real_dev.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    photo = json.loads(json.dumps(next(p for p in LABELS if p["split"] == "val")))
+    b = photo["bicycles"][0]
+    moved = {n: ([u + 1, v, vis] if vis else [0, 0, 0]) for n, (u, v, vis) in b["keypoints"].items()}
+    b["second"] = {"view": "rear", "heading_deg": -75, "keypoints": moved}
+    ann = mod.coco([photo], {photo["file_name"]})["annotations"][0]
+    first = np.asarray(ann["keypoints"], float).reshape(-1, 3)
+    second = np.asarray(ann["keypoints_second"], float).reshape(-1, 3)
+    assert (second[:, 0] - first[:, 0] == np.where(first[:, 2] > 0, 1, 0)).all()
+    assert ann["heading_deg_second"] == -75 and ann["view_second"] == "rear"
+    del photo["bicycles"][0]["second"]
+    assert "keypoints_second" not in mod.coco([photo], {photo["file_name"]})["annotations"][0]
+
+
+def test_merge_second_adds_labellings_and_refuses_bad_ones(tmp_path, monkeypatch):
+    spec = importlib.util.spec_from_file_location("real_dev", ROOT / "scripts" / "real_dev.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    labels = tmp_path / "labels.json"
+    labels.write_text(json.dumps(LABELS))
+    monkeypatch.setattr(mod, "LABELS", labels)
+    photo = next(p for p in LABELS if p["split"] == "val")
+    kp = {n: [10, 20, 2] for n in NAMES}
+    part = tmp_path / "second.json"
+    entry = {"index": 0, "view": "side", "heading_deg": 15, "keypoints": kp}
+    part.write_text(json.dumps([{"file_name": photo["file_name"], "bicycles": [entry]}]))
+    mod.merge_second([part])
+    merged = {p["file_name"]: p for p in json.loads(labels.read_text())}
+    assert merged[photo["file_name"]]["bicycles"][0]["second"] == {"view": "side", "heading_deg": 15,
+                                                                   "keypoints": kp}
+    before = labels.read_text()
+    for bad, message in (({"index": 9}, "bicycle index 9 out of range"),
+                         ({"keypoints": {"seat": [1, 2, 2]}}, "keypoints must name"),
+                         ({"view": "top"}, "view 'top'")):
+        entry = {"index": 0, "view": "side", "heading_deg": 15, "keypoints": kp, **bad}
+        part.write_text(json.dumps([{"file_name": photo["file_name"], "bicycles": [entry]}]))
+        with pytest.raises(SystemExit, match=message):
+            mod.merge_second([part])
+        assert labels.read_text() == before  # nothing written on error
+    part.write_text(json.dumps([{"file_name": "nope.jpg", "bicycles": []}]))
+    with pytest.raises(SystemExit, match="nope.jpg: no such photo"):
+        mod.merge_second([part])
