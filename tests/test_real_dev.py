@@ -28,7 +28,6 @@ def test_labels_complete_and_plausible():
         assert len(p["sha256"]) == 64
         for b in p["bicycles"]:
             assert list(b["keypoints"]) == list(NAMES), p["file_name"]
-            assert -180 <= b["heading_deg"] <= 180 and b["view"] in VIEWS
             x, y, w, h = b["bbox_bicycle"]
             assert (
                 w > 0
@@ -43,22 +42,36 @@ def test_labels_complete_and_plausible():
                 assert (
                     cx <= x + 1 and cy <= y + 1 and cx + cw >= x + w - 1 and cy + ch >= y + h - 1
                 )  # covers it
-            k = np.array(list(b["keypoints"].values()), float)
-            on = k[:, 2] > 0
-            assert on.sum() >= 5, p["file_name"]
-            assert (
-                (k[on, 0] >= 0).all() and (k[on, 0] <= p["width"]).all() and (k[on, 1] <= p["height"]).all()
-            )
-            front, rear = k[2], k[10]  # the front wheel lies on the side the heading points to
-            if front[2] and rear[2] and abs(np.cos(np.radians(b["heading_deg"]))) > 0.5:
-                assert np.sign(front[0] - rear[0]) == np.sign(np.cos(np.radians(b["heading_deg"]))), p[
-                    "file_name"
-                ]
-            # the bicycle's left (SPEC §1: body z; the camera sees the right side at heading 0) points
-            # to the image's right by sin(heading): coming towards the camera, the left grip is on the right
-            lh, rh = k[0], k[1]
-            if lh[2] and rh[2] and abs(np.sin(np.radians(b["heading_deg"]))) > 0.5:
-                assert np.sign(lh[0] - rh[0]) == np.sign(np.sin(np.radians(b["heading_deg"]))), p["file_name"]
+            _check_labelling(p, b)
+            if "second" in b:  # the independent second labelling (held-out part): the same checks
+                assert p["split"] == "val", p["file_name"]
+                assert list(b["second"]["keypoints"]) == list(NAMES), p["file_name"]
+                _check_labelling(p, b["second"])
+    assert sum("second" in b for p in LABELS if p["split"] == "val" for b in p["bicycles"]) == sum(
+        len(p["bicycles"]) for p in LABELS if p["split"] == "val"
+    )  # every held-out bicycle labelled twice
+
+
+def _check_labelling(p: dict, b: dict) -> None:
+    """Keypoints inside the photo, enough of them placed, the wheels and the grips on the sides that
+    the labelling's heading puts them on."""
+    assert -180 <= b["heading_deg"] <= 180 and b["view"] in VIEWS, p["file_name"]
+    k = np.array(list(b["keypoints"].values()), float)
+    on = k[:, 2] > 0
+    assert on.sum() >= 5, p["file_name"]
+    assert (
+        (k[on, 0] >= 0).all() and (k[on, 0] <= p["width"]).all() and (k[on, 1] <= p["height"]).all()
+    )
+    front, rear = k[2], k[10]  # the front wheel lies on the side the heading points to
+    if front[2] and rear[2] and abs(np.cos(np.radians(b["heading_deg"]))) > 0.5:
+        assert np.sign(front[0] - rear[0]) == np.sign(np.cos(np.radians(b["heading_deg"]))), p[
+            "file_name"
+        ]
+    # the bicycle's left (SPEC §1: body z; the camera sees the right side at heading 0) points
+    # to the image's right by sin(heading): coming towards the camera, the left grip is on the right
+    lh, rh = k[0], k[1]
+    if lh[2] and rh[2] and abs(np.sin(np.radians(b["heading_deg"]))) > 0.5:
+        assert np.sign(lh[0] - rh[0]) == np.sign(np.sin(np.radians(b["heading_deg"]))), p["file_name"]
 
 
 def test_committed_photos_build_a_spec_dataset(tmp_path):
