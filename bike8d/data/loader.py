@@ -62,9 +62,9 @@ def jitter_box(rng: np.random.Generator, box: np.ndarray, W: int, H: int, noise:
     return np.array([x0, y0, x1 - x0, y1 - y0])
 
 
-def check_box_kind(kind: str) -> None:
+def check_box_kind(kind: str, field: str = "train.box_kind") -> None:
     if kind not in BOX_KINDS:
-        raise Bike8dError(f"train.box_kind: one of {list(BOX_KINDS)}, got {kind!r}")
+        raise Bike8dError(f"{field}: one of {list(BOX_KINDS)}, got {kind!r}")
 
 
 def pick_box(sample, kind: str, rng: np.random.Generator) -> np.ndarray:
@@ -195,6 +195,8 @@ class SyntheticDataset(torch.utils.data.Dataset):
     clean: the probability an item is drawn as the validation sees it, every sim-to-real lever off: the
     exact cyclist box, no UV rotation, none of `looks`, a procedural background. Its draw is a stream of
     its own, so clean = 0 leaves every other item as it was (train.clean, docs/training.md).
+    clean_box: a clean item's box, exact, of this kind ("cyclist", the validation's, by default;
+    "either" keeps box_kind's share of bicycle boxes among the clean items too).
     """
 
     def __init__(
@@ -216,16 +218,19 @@ class SyntheticDataset(torch.utils.data.Dataset):
         looks: Looks | None = None,
         background_photos: float = 1.0,
         clean: float = 0.0,
+        clean_box: str = "cyclist",
     ):
         check_samples(samples, root, synthetic=True)
         if not 0.0 <= clean <= 1.0:
             raise Bike8dError(f"train.clean: a probability in [0, 1], got {clean}")
         check_box_kind(box_kind)
+        check_box_kind(clean_box, "train.clean_box")
         if not 0.0 <= box_noise <= 2.0:
             raise Bike8dError(f"train.box_noise: must be in [0, 2] (1 = detector-like), got {box_noise}")
         self.box_kind, self.box_noise, self.looks = box_kind, box_noise, looks or Looks()
-        self.clean = clean if augment else 0.0
-        self._context = augment and (box_noise > 0 or box_kind != "cyclist")
+        self.clean, self.clean_box = (clean if augment else 0.0), clean_box
+        self._context = augment and (box_noise > 0 or box_kind != "cyclist"
+                                     or (self.clean > 0 and clean_box != "cyclist"))
         self.samples, self.crop_size, self.image_size = list(samples), crop_size, image_size
         self.backgrounds = composite.Backgrounds(backgrounds, background_photos if augment else 1.0)
         self.augment, self.augment_p, self.augment_degrees = augment, augment_p, augment_degrees
@@ -280,7 +285,7 @@ class SyntheticDataset(torch.utils.data.Dataset):
         augment = self.augment and not clean
         box = None
         if self._context:
-            box = np.asarray(s.bbox, np.float64) if clean else self._box(s, rng, W, H)
+            box = pick_box(s, self.clean_box, rng) if clean else self._box(s, rng, W, H)
             fg_crop = recrop(fg_crop, context_box(s.bbox), box, self.crop_size)
         item = _targets(s, W, H, self.crop_size, flip=False, box=box)
         box = item["box"].double().numpy()

@@ -157,6 +157,28 @@ def test_clean_items_have_every_lever_off(synth):
     assert 0.2 < np.mean(exact) < 0.4
 
 
+def test_clean_items_box_kind(synth):
+    """train.clean_box: clean items take the exact box of that kind; "either" gives each kind about half
+    the time; the default stays the cyclist box, and an unknown kind is refused by name."""
+    _, s = load_split(synth, "train", synthetic=True)
+    i = 0  # the toy frames have no rider: give the first a bicycle box inside its cyclist box
+    x, y, w, h = s[i].bbox
+    s[i].bbox_bicycle = np.array([x, y + 0.3 * h, w, 0.7 * h])
+    with pytest.raises(Bike8dError, match="train.clean_box"):
+        SyntheticDataset(s, synth, 40, 24, clean=1.0, clean_box="rider")
+    bic = SyntheticDataset(s, synth, 40, 24, clean=1.0, clean_box="bicycle", augment_p=0.0, cache=True)
+    np.testing.assert_allclose(bic[(i, 5)]["box"].numpy(), s[i].bbox_bicycle, rtol=1e-6)
+    either = SyntheticDataset(s, synth, 40, 24, clean=1.0, clean_box="either", box_kind="either",
+                              box_noise=1.0, augment_p=0.0, cache=True)
+    kinds = []
+    for seed in range(60):
+        b = either[(i, seed)]["box"].numpy()
+        exact_bicycle = np.allclose(b, s[i].bbox_bicycle, rtol=1e-6)
+        assert exact_bicycle or np.allclose(b, s[i].bbox, rtol=1e-6)  # exact, never jittered
+        kinds.append(exact_bicycle)
+    assert 0.3 < np.mean(kinds) < 0.7
+
+
 def test_clean_items_take_procedural_backgrounds(synth, tmp_path):
     """A clean item's background is a procedural scene even where every other background is a photo."""
     _, s = load_split(synth, "train", synthetic=True)
