@@ -27,7 +27,6 @@ def test_labels_complete_and_plausible():
         assert src["repo"].count("/") == 1 and len(src["commit"]) == 40 and src["path"] and src["licence"]
         assert len(p["sha256"]) == 64
         for b in p["bicycles"]:
-            assert list(b["keypoints"]) == list(NAMES), p["file_name"]
             x, y, w, h = b["bbox_bicycle"]
             assert (
                 w > 0
@@ -45,7 +44,6 @@ def test_labels_complete_and_plausible():
             _check_labelling(p, b)
             if "second" in b:  # the independent second labelling (held-out part): the same checks
                 assert p["split"] == "val", p["file_name"]
-                assert list(b["second"]["keypoints"]) == list(NAMES), p["file_name"]
                 _check_labelling(p, b["second"])
     assert sum("second" in b for p in LABELS if p["split"] == "val" for b in p["bicycles"]) == sum(
         len(p["bicycles"]) for p in LABELS if p["split"] == "val"
@@ -53,8 +51,9 @@ def test_labels_complete_and_plausible():
 
 
 def _check_labelling(p: dict, b: dict) -> None:
-    """Keypoints inside the photo, enough of them placed, the wheels and the grips on the sides that
-    the labelling's heading puts them on."""
+    """The 11 keypoints by name, inside the photo, enough of them placed, the wheels and the grips on
+    the sides that the labelling's heading puts them on."""
+    assert list(b["keypoints"]) == list(NAMES), p["file_name"]
     assert -180 <= b["heading_deg"] <= 180 and b["view"] in VIEWS, p["file_name"]
     k = np.array(list(b["keypoints"].values()), float)
     on = k[:, 2] > 0

@@ -192,11 +192,11 @@ class SyntheticDataset(torch.utils.data.Dataset):
     "bicycle" (bbox_bicycle, SPEC §5) or "either" (half and half), and box_noise > 0 jitters the box
     as a detector would (jitter_box); then the cache keeps a CONTEXT-times larger crop and each item's
     crop is cut from it (geometry.crop.recrop).
-    clean: the probability an item is drawn as the validation sees it, every sim-to-real lever off: the
-    exact cyclist box, no UV rotation, none of `looks`, a procedural background. Its draw is a stream of
-    its own, so clean = 0 leaves every other item as it was (train.clean, docs/training.md).
-    clean_box: a clean item's box, exact, of this kind ("cyclist", the validation's, by default;
-    "either" keeps box_kind's share of bicycle boxes among the clean items too).
+    clean: the probability an item is drawn as the validation sees it, every sim-to-real lever off: an
+    exact box (of kind clean_box: the cyclist box, the validation's, by default; "either" keeps
+    box_kind's share of bicycle boxes among the clean items too), no UV rotation, none of `looks`, a
+    procedural background. Its draw is a stream of its own, so clean = 0 leaves every other item as it
+    was (train.clean, train.clean_box, docs/training.md).
     """
 
     def __init__(
