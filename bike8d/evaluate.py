@@ -13,10 +13,10 @@ import torch
 from bike8d.atomic import write_json_atomic
 from bike8d.data.loader import RealDataset, SyntheticDataset, load_split
 from bike8d.errors import Bike8dError
-from bike8d.geometry.camera import Camera
+from bike8d.geometry.camera import Camera, spec_cameras
 from bike8d.losses import LossConfig, compute_losses
 from bike8d.model.checkpoint import load_model
-from bike8d.predictor import carry_to_camera, spec_cameras, to_predictions
+from bike8d.predictor import carry_to_camera, to_predictions
 
 log = logging.getLogger(__name__)
 EVAL_SEED = 1_000_003  # validation backgrounds: seed = EVAL_SEED + sample index (same every time)

@@ -37,9 +37,10 @@ from bike8d.kinematics.pose import (
 )
 
 TERMS = ("R", "T", "ps", "3D", "2DK", "2Dcon", "aux")  # the paper's seven
-EXTRA_TERMS = ("heat", "near")  # ours, off by default (weight 0): see loss_heat, loss_near
+EXTRA_TERMS = ("heat", "near", "reproj")  # ours, off by default (weight 0): loss_heat, loss_near, loss_reproj
 ALL_TERMS = TERMS + EXTRA_TERMS
-REAL_TERMS = ("2DK", "aux", "heat")  # what a real (2D-only) batch can supervise
+REAL_TERMS = ("2DK", "aux", "heat", "reproj")  # what a real (2D-only) batch can supervise
+REAL_ONLY_TERMS = ("reproj",)  # never on a synthetic batch (its 3D labels say more)
 # Ablation rows of the paper's Table 4 and its 6D mode, as `disabled` lists.
 ABLATIONS: dict[str, tuple[str, ...]] = {
     "full": (),
@@ -62,6 +63,9 @@ class LossConfig:
     beta_heat: float = 0.0  # heatmap shape (keypoint_head: heatmap), not in the paper: 0 = off
     heat_sigma: float = 1.0  # its target Gaussian's sigma, in heatmap cells
     beta_near: float = 0.0  # which point of an axial pair is nearer (keypoint_pairs: axial): 0 = off
+    beta_reproj: float = 0.0  # real batches: the pose's projected keypoints at the labelled ones: 0 = off
+    reproj_scale: float = 0.2  # its robust scale, normalised crop units (Cauchy: larger errors count less)
+    reproj_align: bool = False  # score the projection after its best 2D shift and scale (loss_reproj)
     near_min_depth_m: float = 0.05  # pairs whose depths differ less carry no near/far label
     disabled: list[str] = field(
         default_factory=list
@@ -194,6 +198,37 @@ def loss_2Dcon(out, batch, pairs: str = "named") -> torch.Tensor:
     return _masked_l2(out["kp2d"], target, vis, sym)
 
 
+def _align_shift_scale(p: torch.Tensor, q: torch.Tensor, m: torch.Tensor) -> torch.Tensor:
+    """p (B, N, 2) moved by the per-sample scale and shift that best map it onto q, least squares over
+    the points with weight m (B, N): what a change of translation does to a projection, to first order."""
+    w = m[..., None] / m.sum(1).clamp_min(1)[:, None, None]
+    pc, qc = (p * w).sum(1, keepdim=True), (q * w).sum(1, keepdim=True)
+    a, b = p - pc, q - qc
+    s = (w * a * b).sum((1, 2)) / (w * a * a).sum((1, 2)).clamp_min(1e-9)
+    return s[:, None, None] * a + qc
+
+
+def loss_reproj(out, batch, scale: float, align: bool = False) -> torch.Tensor:
+    """The pose's 3D keypoints projected through the batch's camera onto the crop against the labelled
+    2D keypoints (vis > 0), under the SPEC names (the pose decides which pedal is the left one): the
+    real batches' only signal to the pose heads. Cauchy-robust, scale^2 log(1 + d^2 / scale^2) per
+    keypoint (d the 2D distance in normalised crop units; ~d^2 for small errors, so a pose half a turn
+    off or a mislabelled point cannot dominate a batch), averaged over the labelled keypoints.
+    align: first move the projection by its best shift and scale onto the labels (_align_shift_scale):
+    the term then asks for the rotation, articulation and shape only, and leaves the translation, which
+    the test-time fit sets from the keypoints anyway, to the renders."""
+    X = out["keypoints_3d"]
+    projected = world_to_crop(X, batch["K"].to(X.dtype), batch["C"].to(X.dtype), batch["box"].to(X.dtype),
+                              R=_R(batch, X.dtype))
+    target = batch["kp2d"].to(X.dtype)
+    m = (batch["vis"] > 0).to(X.dtype)
+    if align:
+        projected = _align_shift_scale(projected, target, m)
+    d2 = ((projected - target) ** 2).sum(-1)  # (B, 11)
+    rho = scale**2 * torch.log1p(d2 / scale**2)
+    return (rho * m).sum() / m.sum().clamp_min(1)
+
+
 def loss_heat(out, batch, sigma: float, pairs: str = "named", real: bool = False) -> torch.Tensor:
     """KL(target || heatmap): Dec_2DK's softmax heatmaps against a Gaussian of `sigma` cells at the
     labelled keypoint (vis > 0), named as for L_2DK. Integral regression alone supervises only each
@@ -281,11 +316,13 @@ def compute_losses(
     real: bool = False,
     pairs: str = "named",
 ) -> dict[str, torch.Tensor]:
-    """The active (unweighted) terms as {name: scalar}; a real batch gets only 2DK and aux.
+    """The active (unweighted) terms as {name: scalar}; a real batch gets only REAL_TERMS (2DK, aux, heat,
+    reproj), a synthetic one every term but REAL_ONLY_TERMS.
     pairs: how Dec_2DK names the left/right pairs (model.keypoint_pairs): "named" (the SPEC's left /
     right), "either" (no identity: the better assignment is scored) or "depth" (nearer, farther)."""
     terms: dict[str, torch.Tensor] = {}
-    for name in cfg.active(REAL_TERMS if real else ALL_TERMS):
+    names = REAL_TERMS if real else tuple(n for n in ALL_TERMS if n not in REAL_ONLY_TERMS)
+    for name in cfg.active(names):
         if name == "R":
             terms[name] = loss_R(out, batch)
         elif name == "T":
@@ -304,6 +341,8 @@ def compute_losses(
             terms[name] = loss_heat(out, batch, cfg.heat_sigma, pairs, real)
         elif name == "near":
             terms[name] = loss_near(out, batch, cfg.near_min_depth_m)
+        elif name == "reproj":
+            terms[name] = loss_reproj(out, batch, cfg.reproj_scale, cfg.reproj_align)
     return terms
 
 

@@ -118,17 +118,6 @@ def carry_to_camera(pred: dict, canonical: np.ndarray, net: Camera, cam: Camera)
     pred["heading"] = np.asarray(heading(canonical, pose)).tolist()
 
 
-def spec_cameras(camera: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
-    """A batch's cameras (K, C, R, size) replaced by the SPEC camera scaled to each image's size: what a
-    fixed-camera network assumes."""
-    size = camera["size"].cpu().numpy()
-    K = np.stack([Camera.default(int(w), int(h)).K for w, h in size])
-    dt, dev = camera["K"].dtype, camera["K"].device
-    return {**camera, "K": torch.as_tensor(K, dtype=dt, device=dev),
-            "C": torch.as_tensor(DEFAULT_C, dtype=dt, device=dev).expand(len(size), 3),
-            "R": torch.eye(3, dtype=dt, device=dev).expand(len(size), 3, 3)}
-
-
 def as_camera(camera, width: int, height: int) -> Camera:
     """None (the SPEC default scaled to the image), a (3, 3) K (with the SPEC C and R) or a Camera."""
     if isinstance(camera, Camera):

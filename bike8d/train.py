@@ -34,7 +34,8 @@ from bike8d.data.loader import RealDataset, SyntheticDataset, kappa_mu, load_spl
 from bike8d.data.looks import Looks
 from bike8d.errors import Bike8dError
 from bike8d.evaluate import eval_dataset, ground_truth, predict
-from bike8d.losses import LossConfig, compute_losses, total_loss
+from bike8d.geometry.camera import spec_cameras
+from bike8d.losses import REAL_TERMS, LossConfig, compute_losses, total_loss
 from bike8d.model.checkpoint import (
     BEST,
     LAST,
@@ -215,21 +216,27 @@ def synthetic_step(model, optimizer, batch: dict, cfg: Config) -> dict[str, torc
 
 
 def real_step(model, optimizer, batch: dict, cfg: Config) -> dict[str, torch.Tensor]:
-    """beta5 L_2DK + beta7 L_aux on a real batch, updating only the REAL_GROUPS modules."""
+    """beta5 L_2DK + beta7 L_aux (+ heat) on a real batch, updating only the REAL_GROUPS modules; with
+    loss.beta_reproj the pose's projection is scored too (losses.loss_reproj) and every trainable module
+    learns from it (batch norm statistics outside REAL_GROUPS stay frozen all the same)."""
     net = _unwrap(model)
     set_real_mode(net)
-    out = model(batch["crop"], batch["image"], batch["box_info"], real=True, camera=batch,
+    reproj = "reproj" in cfg.loss.active(REAL_TERMS)
+    # a fixed-camera network sees every image through the SPEC camera: its pose projects through that one
+    camera = batch if net.cfg.camera_aware or not reproj else spec_cameras(batch)
+    out = model(batch["crop"], batch["image"], batch["box_info"], real=not reproj, camera=camera,
                 feats_k=batch.get("feats_k"))
-    terms = compute_losses(out, batch, cfg.loss, real=True, pairs=net.cfg.keypoint_pairs)
+    terms = compute_losses(out, {**batch, **camera}, cfg.loss, real=True, pairs=net.cfg.keypoint_pairs)
     if not terms:
         return {}
     loss = total_loss(terms, cfg.loss)
     optimizer.zero_grad(set_to_none=True)
     loss.backward()
-    keep = {id(p) for p in net.real_parameters()}
-    for p in net.parameters():
-        if id(p) not in keep:
-            p.grad = None
+    if not reproj:
+        keep = {id(p) for p in net.real_parameters()}
+        for p in net.parameters():
+            if id(p) not in keep:
+                p.grad = None
     if cfg.train.grad_clip > 0:
         torch.nn.utils.clip_grad_norm_(
             [p for p in net.parameters() if p.grad is not None], cfg.train.grad_clip

@@ -9,7 +9,7 @@ from bike8d.errors import Bike8dError
 from bike8d.kinematics.articulation import heading, repose
 from bike8d.kinematics.keypoints import LEFT_HANDLE, PEDAL_LEFT, PEDAL_RIGHT
 from bike8d.kinematics.pose import DOMAIN_CENTRE, DOMAIN_HALF, T_Z, THETA_P, THETA_S, THETA_X, THETA_Y
-from bike8d.losses import ABLATIONS, TERMS, LossConfig, compute_losses, total_loss
+from bike8d.losses import ABLATIONS, TERMS, LossConfig, compute_losses, loss_reproj, total_loss
 from tests.model.toydata import make_synthetic_set, truth_batch
 
 DELTA_SCALE = 0.1
@@ -149,6 +149,29 @@ def test_total_is_the_weighted_sum_with_paper_weights(batch):
 def test_real_batches_get_only_2dk_and_aux(batch):
     out, kmu = truth(batch)
     assert set(compute_losses(out, batch, LossConfig(), kmu, DELTA_SCALE, real=True)) == {"2DK", "aux"}
+
+
+def test_reprojection_term_known_values(batch):
+    """loss_reproj: 0 where the pose projects onto the labels; a known Cauchy value for a known offset;
+    on real batches only."""
+    out, kmu = truth(batch)
+    cfg = LossConfig(beta_reproj=1.0, reproj_scale=0.2)
+    assert "reproj" not in compute_losses(out, batch, cfg, kmu, DELTA_SCALE)
+    real = compute_losses(out, batch, cfg, kmu, DELTA_SCALE, real=True)
+    assert set(real) == {"2DK", "aux", "reproj"}
+    assert float(real["reproj"]) == pytest.approx(0.0, abs=1e-8)
+    for dx, dy in ((0.1, 0.0), (0.3, -0.4), (5.0, 0.0)):
+        moved = {**batch, "kp2d": batch["kp2d"] + torch.tensor([dx, dy])}
+        got = float(loss_reproj(out, moved, 0.2))
+        assert got == pytest.approx(0.04 * math.log1p((dx * dx + dy * dy) / 0.04), rel=1e-4)
+    assert float(loss_reproj(out, {**batch, "kp2d": batch["kp2d"] + 5.0}, 0.2)) < 0.3  # robust: not 50
+    # aligned: blind to a shift and scale of the whole projection, not to a change of its shape
+    grown = {**batch, "kp2d": batch["kp2d"] * 1.3 + torch.tensor([0.2, -0.1])}
+    assert float(loss_reproj(out, grown, 0.2, align=True)) == pytest.approx(0.0, abs=1e-8)
+    assert float(loss_reproj(out, grown, 0.2)) > 1e-3
+    bent = batch["kp2d"].clone()
+    bent[:, 0] += torch.tensor([0.3, 0.0])
+    assert float(loss_reproj(out, {**batch, "kp2d": bent}, 0.2, align=True)) > 1e-4
 
 
 def test_unknown_or_all_off_terms_are_errors(batch):

@@ -187,6 +187,31 @@ def test_real_batch_changes_only_its_modules(sets):
     }
 
 
+def test_reprojection_on_real_batches_teaches_the_pose_heads(sets):
+    """With loss.beta_reproj a real batch also moves the pose heads (its only 3D signal), still leaving the
+    batch-norm statistics outside REAL_GROUPS as they were; the term lowers on repeating the batch."""
+    synth, real = sets
+    torch.manual_seed(0)
+    cfg = load_config(None, [f"model.{k}={json.dumps(v)}" for k, v in TINY_MODEL.items()]
+                      + ["loss.beta_reproj=1.0", "loss.beta_2DK=0", "loss.beta_aux=0"])
+    _, s = load_split(synth, "train", synthetic=True)
+    _, r = load_split(real, "train", synthetic=False)
+    net = build_network(cfg.model, torch.tensor(kappa_mu(s)))
+    opt = torch.optim.Adam(net.parameters(), lr=1e-3)
+    batch = collate([RealDataset(r, real, 32, 32)[(i, i)] for i in range(4)])
+    before = {k: v.clone() for k, v in net.state_dict().items()}
+    first = float(real_step(net, opt, batch, cfg)["real_reproj"])
+    groups = set(net.REAL_GROUPS)
+    moved = {k.split(".", 1)[0] for k, v in net.state_dict().items() if not torch.equal(v, before[k])}
+    assert {"dec_r", "dec_ps", "dec_t", "dec_3d"} <= moved
+    for k, v in net.state_dict().items():
+        if k.split(".", 1)[0] not in groups and ("running_" in k or "num_batches" in k):
+            assert torch.equal(v, before[k]), k
+    for _ in range(20):
+        last = float(real_step(net, opt, batch, cfg)["real_reproj"])
+    assert last < 0.5 * first
+
+
 def test_full_run_outputs(full_run, sets):
     out, metrics, cfg = full_run
     for name in (

@@ -78,6 +78,17 @@ class Camera:
         return (np.asarray(X, float) - np.asarray(self.C, float)) @ np.asarray(self.R, float).T
 
 
+def spec_cameras(camera: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+    """A batch's cameras (K, C, R, size) replaced by the SPEC camera scaled to each image's size: what a
+    fixed-camera network assumes."""
+    size = camera["size"].cpu().numpy()
+    K = np.stack([Camera.default(int(w), int(h)).K for w, h in size])
+    dt, dev = camera["K"].dtype, camera["K"].device
+    return {**camera, "K": torch.as_tensor(K, dtype=dt, device=dev),
+            "C": torch.as_tensor(DEFAULT_C, dtype=dt, device=dev).expand(len(size), 3),
+            "R": torch.eye(3, dtype=dt, device=dev).expand(len(size), 3, 3)}
+
+
 def camera_rotation(yaw_deg: float, pitch_deg: float, roll_deg: float) -> np.ndarray:
     """World -> camera rotation (3, 3) of a camera turned by yaw about the vertical, pitched down by
     pitch (negative: up) and rolled about its optical axis (SPEC §1: x right, y down, z forward)."""

@@ -3,6 +3,7 @@ import pytest
 import torch
 
 from bike8d.geometry import DEFAULT_C, DEFAULT_K, Camera, inside_image, project
+from bike8d.geometry.camera import spec_cameras
 
 
 def test_projection_hand_computed():
@@ -75,3 +76,18 @@ def test_random_camera_rotation_conventions():
     np.testing.assert_allclose(left, [1, 0, 0], atol=1e-12)
     R = camera_rotation(12, -7, 4)
     np.testing.assert_allclose(R @ R.T, np.eye(3), atol=1e-12)
+
+
+def test_spec_cameras_replace_a_batch_camera_by_the_scaled_spec_one():
+    """What a fixed-camera network assumes for every image: the SPEC camera scaled to its size, whatever
+    camera the batch carries (the other fields untouched)."""
+    size = torch.tensor([[640.0, 426.0], [512.0, 512.0]])
+    batch = {"K": torch.eye(3).expand(2, 3, 3) * 7, "C": torch.ones(2, 3), "R": -torch.eye(3).expand(2, 3, 3),
+             "size": size, "box": torch.zeros(2, 4)}
+    out = spec_cameras(batch)
+    assert out["box"] is batch["box"] and out["size"] is size
+    assert torch.allclose(out["K"][0], torch.as_tensor(Camera.default(640, 426).K, dtype=torch.float32))
+    assert torch.allclose(out["K"][1], torch.as_tensor(DEFAULT_K, dtype=torch.float32))
+    assert float(out["K"][0, 0, 0]) == pytest.approx(DEFAULT_K[0, 0] * 640 / 512)
+    assert torch.allclose(out["C"], torch.as_tensor(DEFAULT_C, dtype=torch.float32).expand(2, 3))
+    assert torch.equal(out["R"], torch.eye(3).expand(2, 3, 3))
