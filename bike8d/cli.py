@@ -83,6 +83,7 @@ def _predict(args):
         vis=not args.no_vis,
         batch_size=args.batch_size,
         flip=args.flip,
+        fit_camera=args.fit_camera,
     )
     summary = predict_photos(args.paths, args.out, opts)
     n = sum(im["boxes"] for im in summary["images"])
@@ -231,6 +232,10 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--flip", action=argparse.BooleanOptionalAction, default=None,
                    help="flip test: the network also reads each photo mirrored, the readings combined "
                    "(twice the network's time; default: the model's model.fit_flip)")
+    s.add_argument("--fit-camera", choices=("network", "photo"), default=None,
+                   help="a fixed-camera model's test-time fit through the camera it works in (the SPEC's "
+                   "scaled to the photo) or the photo's own intrinsics (--intrinsics / --fov / EXIF); "
+                   "default: the model's model.fit_camera")
     s.add_argument("--no-vis", action="store_true", help="no pictures, predictions only")
     s.set_defaults(fn=_predict)
 

@@ -19,7 +19,7 @@ import numpy as np
 import torch
 
 from bike8d.errors import Bike8dError
-from bike8d.geometry.camera import DEFAULT_C, Camera
+from bike8d.geometry.camera import Camera, retarget_translation
 from bike8d.geometry.crop import box_info, denormalise_crop, uncrop_points, warp_crop
 from bike8d.geometry.rotation import euler_xyz_from_matrix, euler_xyz_to_matrix
 from bike8d.kinematics.articulation import heading, heading_deg, repose
@@ -42,19 +42,6 @@ def prepare_inputs(rgb: np.ndarray, boxes: np.ndarray, crop_size: int, image_siz
             box_info(np.asarray(boxes, float), float(W), float(H)).astype(np.float32)
         ),
     }
-
-
-def retarget_translation(
-    T: np.ndarray, K_train: np.ndarray, K: np.ndarray, C: np.ndarray = DEFAULT_C
-) -> np.ndarray:
-    """Re-read translations (N, 3) regressed for K_train as if seen through K (same C and pixels)."""
-    Xc = np.asarray(T, float) - C  # (N, 3) camera frame
-    uv1 = Xc @ K_train.T
-    uv = uv1[:, :2] / uv1[:, 2:3]  # (N, 2) pixel of the ground keypoint
-    z = Xc[:, 2] * (K[0, 0] + K[1, 1]) / (K_train[0, 0] + K_train[1, 1])
-    x = (uv[:, 0] - K[0, 2]) * z / K[0, 0]
-    y = (uv[:, 1] - K[1, 2]) * z / K[1, 1]
-    return np.stack([x, y, z], 1) + C
 
 
 def to_predictions(out: dict, boxes: np.ndarray, image_ids, crop_size: int) -> list[dict]:
@@ -152,8 +139,12 @@ class Predictor:
     """A trained network on the CPU (or `device`) for images and boxes from any 2D detector."""
 
     def __init__(self, model, meta: dict | None = None, device: str | torch.device = "cpu",
-                 batch_size: int = 16, flip: bool | None = None):
-        """flip: the flip test (None: the model's model.fit_flip)."""
+                 batch_size: int = 16, flip: bool | None = None, fit_camera: str | None = None):
+        """flip: the flip test (None: the model's model.fit_flip); fit_camera: "network" or "photo", the
+        camera a fixed-camera network's test-time fit projects through (None: the model's
+        model.fit_camera)."""
+        if fit_camera is not None:
+            model.cfg.fit_camera = fit_camera
         self.model = model.to(device).eval()
         self.flip = model.cfg.fit_flip if flip is None else bool(flip)
         self.meta = meta or {}
@@ -218,12 +209,19 @@ class Predictor:
         boxes = np.array([r[1] for r in rows])
         cams = [r[2] for r in rows]
         # the camera the network works in: the photo's own (camera-aware) or its training camera
-        nets = cams if aware else [Camera.default(c.width, c.height) for c in cams]
+        nets = cams if aware else [Camera.spec_scaled(c.width, c.height) for c in cams]
         t = lambda a: torch.as_tensor(np.array(a), dtype=torch.float32).to(self.device)
         camera = {"K": t([c.K for c in nets]), "C": t([c.C for c in nets]), "R": t([c.R for c in nets]),
                   "box": t(boxes), "size": t([[c.width, c.height] for c in nets])}
         x = {k: v.to(self.device) for k, v in x.items()}
-        _, out = self.model.read(x["crop"], x["image"], x["box_info"], camera, camera["box"], self.flip)
+        fit_K = None
+        if self.model.cfg.fit_camera not in ("network", "photo"):
+            raise Bike8dError(f"model.fit_camera: {self.model.cfg.fit_camera!r}; expected network or photo")
+        if not aware and self.model.cfg.fit_camera == "photo":  # the fit through the photo's intrinsics
+            nets = [Camera(K=c.K, C=n.C, R=n.R, width=n.width, height=n.height) for c, n in zip(cams, nets)]
+            fit_K = t([n.K for n in nets])
+        _, out = self.model.read(x["crop"], x["image"], x["box_info"], camera, camera["box"], self.flip,
+                                 fit_K=fit_K)
         preds = to_predictions(out, boxes, [r[3] for r in rows], self.model.cfg.crop_size)
         kc = out["canonical"].double().cpu().numpy()
         for p, k, cam, net in zip(preds, kc, cams, nets):

@@ -54,6 +54,12 @@ class Camera:
     @classmethod
     def default(cls, width: int = DEFAULT_SIZE, height: int | None = None) -> Camera:
         """The SPEC camera, its intrinsics scaled from 512 x 512 to the given size."""
+        return cls.spec_scaled(width, height)
+
+    @classmethod
+    def spec_scaled(cls, width: int = DEFAULT_SIZE, height: int | None = None) -> Camera:
+        """The SPEC camera with fx scaled by width / 512 and fy by height / 512: what a fixed-camera
+        network was trained in, any image being resized to its square input."""
         height = width if height is None else height
         K = DEFAULT_K.copy()
         K[0] *= width / DEFAULT_SIZE
@@ -82,7 +88,7 @@ def spec_cameras(camera: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
     """A batch's cameras (K, C, R, size) replaced by the SPEC camera scaled to each image's size: what a
     fixed-camera network assumes."""
     size = camera["size"].cpu().numpy()
-    K = np.stack([Camera.default(int(w), int(h)).K for w, h in size])
+    K = np.stack([Camera.spec_scaled(int(w), int(h)).K for w, h in size])
     dt, dev = camera["K"].dtype, camera["K"].device
     return {**camera, "K": torch.as_tensor(K, dtype=dt, device=dev),
             "C": torch.as_tensor(DEFAULT_C, dtype=dt, device=dev).expand(len(size), 3),
@@ -129,6 +135,24 @@ def project(X: torch.Tensor, K: torch.Tensor, C: torch.Tensor, R: torch.Tensor |
         check_shape(R, (3, 3), "R")
     uvw = to_camera(X, C, R) @ K.to(X.dtype).transpose(-1, -2)  # (..., N, 3)
     return uvw[..., :2] / uvw[..., 2:3]
+
+
+@numpy_compatible
+def retarget_translation(T: torch.Tensor, K_train: torch.Tensor, K: torch.Tensor, C: torch.Tensor
+                         ) -> torch.Tensor:
+    """Re-read translations (..., 3) regressed for the intrinsics K_train as if seen through K (the same
+    centre C, R = I, the same pixel): the ground keypoint keeps its pixel, and its depth scales by the
+    focal-length ratio (fx + fy) / (fx_train + fy_train) -- an object of the same apparent size is
+    farther for a longer focal length. K_train, K (3, 3) or (..., 3, 3); C (3,) or (..., 3)."""
+    Xc = T - C
+    uv1 = (K_train.to(T.dtype) @ Xc[..., None])[..., 0]
+    uv = uv1[..., :2] / uv1[..., 2:3]
+    K = K.to(T.dtype)
+    Kt = K_train.to(T.dtype)
+    z = Xc[..., 2] * (K[..., 0, 0] + K[..., 1, 1]) / (Kt[..., 0, 0] + Kt[..., 1, 1])
+    x = (uv[..., 0] - K[..., 0, 2]) * z / K[..., 0, 0]
+    y = (uv[..., 1] - K[..., 1, 2]) * z / K[..., 1, 1]
+    return torch.stack([x, y, z], -1) + C
 
 
 @numpy_compatible

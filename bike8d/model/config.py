@@ -144,6 +144,10 @@ class NetworkConfig:
     fit_pose_prior: list[float] = field(  # its prior sigmas around the network's pose (deg / m, SPEC order)
         default_factory=lambda: [30.0, 15.0, 2.5, 15.0, 1.5, 0.05, 0.04, 0.5]
     )
+    fit_camera: str = "network"  # a fixed-camera network's test-time fit through "network", the camera it
+    # works in (the SPEC camera scaled to the image: fx by the width, fy by the height), or "photo", the
+    # photo's own intrinsics (--intrinsics / --fov / EXIF / a dataset's camera; without any, the same as
+    # "network"); the forward's translation is re-read into them first (Bike8dNet.read)
     fit_flip: bool = False  # flip test: the image flipped left-right read too, combined before the fit
     fit_half_turn: bool = False  # the fit run again from the yaw turned half a turn; the fitted pose whose
     # projection explains the keypoints better is kept (front told from rear by the 2D keypoints)

@@ -41,6 +41,7 @@ import torch
 from torch import nn
 
 from bike8d.errors import Bike8dError
+from bike8d.geometry.camera import retarget_translation
 from bike8d.geometry.viewing import VIEW_INFO_DIM, decode_translation, ray_yaw, view_info
 from bike8d.kinematics.fit import (
     ARTICULATIONS,
@@ -256,14 +257,31 @@ class Bike8dNet(nn.Module):
         )
         return out
 
-    def read(self, crop, image, box_info, camera: dict, box: torch.Tensor, flip: bool = False
-             ) -> tuple[dict, dict]:
+    def read(self, crop, image, box_info, camera: dict, box: torch.Tensor, flip: bool = False,
+             fit_K: torch.Tensor | None = None) -> tuple[dict, dict]:
         """What inference does with a batch: the forward, with `flip` the flip test (model.flip), then
         the test-time fit (`fit`). camera: the CAMERA_KEYS dict the network works in; box (B, 4) COCO.
-        Returns (the forward's output as it is, for the losses; the fitted answer)."""
+        fit_K (B, 3, 3): other intrinsics for the fit (the photo's own, where the network works in the
+        SPEC camera scaled to it): the forward's translation is re-read through them first (same pixel,
+        depth by the focal ratio: geometry.camera.retarget_translation), and the fit projects through
+        them. Returns (the forward's output as it is, for the losses; the fitted answer)."""
         out = self(crop, image, box_info, camera=camera)
         seen = flip_forward(self, crop, image, box_info, camera, out) if flip else out
-        return out, self.fit(seen, camera["K"], camera["C"], box, camera["R"])
+        K = camera["K"]
+        if fit_K is not None:
+            seen, K = self.recamera(seen, camera["K"], fit_K, camera["C"]), fit_K
+        return out, self.fit(seen, K, camera["C"], box, camera["R"])
+
+    def recamera(self, out: dict, K_from: torch.Tensor, K_to: torch.Tensor, C: torch.Tensor) -> dict:
+        """The forward's answer `out` (pose, keypoints_3d, heading) re-read for the intrinsics K_to: the
+        translation along the same pixel with its depth scaled by the focal ratio; rotation, articulation
+        and shape unchanged."""
+        pose = out["pose"].clone()
+        sl = slice(T_X, T_Z + 1)
+        pose[:, sl] = retarget_translation(pose[:, sl].double(), K_from.double(), K_to.double(),
+                                           C.double()).to(pose.dtype)
+        bike = self.bicycle(pose, out["canonical"] - self.kappa_mu)
+        return {**out, "pose": pose, "keypoints_3d": bike.keypoints_3d, "heading": bike.heading}
 
     def fit(self, out: dict, K: torch.Tensor, C: torch.Tensor, box: torch.Tensor,
             R: torch.Tensor | None = None) -> dict:

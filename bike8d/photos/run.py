@@ -55,6 +55,7 @@ class PredictOptions:
     vis: bool = True
     batch_size: int = 16
     flip: bool | None = None  # --flip: the flip test (the network reads the photo mirrored too)
+    fit_camera: str | None = None  # --fit-camera: network or photo (model.fit_camera; None: the model's)
 
 
 def relative_names(paths: list[str], images: list[str]) -> dict[str, str]:
@@ -166,7 +167,7 @@ def predict_photos(paths: list[str], out: str | os.PathLike, opts: PredictOption
         from bike8d.photos.detector import OnnxDetector
 
         detector = OnnxDetector(opts.detector, opts.detector_layout, score_threshold=opts.min_score)
-    kw = dict(batch_size=opts.batch_size, flip=opts.flip)
+    kw = dict(batch_size=opts.batch_size, flip=opts.flip, fit_camera=opts.fit_camera)
     predictor = Predictor.from_checkpoint(opts.model, **kw) if opts.model else Predictor.from_pretrained(**kw)
     segmenter = None
     if opts.segmenter is not None:

@@ -91,3 +91,18 @@ def test_spec_cameras_replace_a_batch_camera_by_the_scaled_spec_one():
     assert float(out["K"][0, 0, 0]) == pytest.approx(DEFAULT_K[0, 0] * 640 / 512)
     assert torch.allclose(out["C"], torch.as_tensor(DEFAULT_C, dtype=torch.float32).expand(2, 3))
     assert torch.equal(out["R"], torch.eye(3).expand(2, 3, 3))
+
+
+def test_retarget_translation_hand_computed():
+    """Same pixel, depth by the focal ratio: T = (1, 0.25, 8) is at Xc = (1, 1, 20), pixel (296, 296) through
+    the SPEC K; through twice the focal length the same pixel at twice the depth is Xc = (1, 1, 40)."""
+    from bike8d.geometry.camera import retarget_translation
+
+    K2 = DEFAULT_K.copy()
+    K2[0, 0] = K2[1, 1] = 1600.0
+    T = np.array([[1.0, 0.25, 8.0]])
+    np.testing.assert_allclose(retarget_translation(T, DEFAULT_K, K2, DEFAULT_C), [[1.0, 0.25, 28.0]])
+    np.testing.assert_allclose(retarget_translation(T, DEFAULT_K, DEFAULT_K, DEFAULT_C), T)
+    Ks = torch.tensor(np.stack([DEFAULT_K, DEFAULT_K])), torch.tensor(np.stack([K2, DEFAULT_K]))
+    both = retarget_translation(torch.tensor(np.repeat(T, 2, 0)), *Ks, torch.tensor(DEFAULT_C))
+    np.testing.assert_allclose(both.numpy(), [[1.0, 0.25, 28.0], [1.0, 0.25, 8.0]])

@@ -141,3 +141,32 @@ def test_predict_with_a_camera_file_and_a_datasets_cameras(tmp_path, fixed_model
     [im] = json.loads((out2 / "run.json").read_text())["images"]
     assert im["camera_source"] == "dataset" and im["camera"]["K"][0][0] == 150
     np.testing.assert_allclose(im["camera"]["R"], R)
+
+
+def _residual(p, K):
+    """RMS pixels between a prediction's 3D keypoints, projected through K (C, R the SPEC's), and its
+    network 2D keypoints."""
+    from bike8d.geometry.camera import project
+
+    uv = project(np.asarray(p["keypoints_3d"]), np.asarray(K, float), np.asarray(Camera.default().C))
+    return float(np.sqrt(((uv - np.asarray(p["keypoints_2d"])) ** 2).sum(-1).mean()))
+
+
+def test_the_fit_through_the_photos_intrinsics(fixed_model):
+    """model.fit_camera "photo": the test-time fit projects through the photo's K (the forward's translation
+    re-read into it first). Given the network's own camera it is the "network" answer; given square-pixel
+    intrinsics its pose explains the network's 2D keypoints through them better; other values: an error."""
+    img, box = _image(), [[40, 30, 110, 90]]
+    network, photo = Predictor.from_checkpoint(fixed_model), Predictor.from_checkpoint(fixed_model)
+    photo.model.cfg.fit_camera = "photo"
+    assert network.model.cfg.fit_pose  # the tiny model fits, or there is nothing to compare
+    own = Camera.spec_scaled(200, 150)
+    [a], [b] = network.predict(img, box, own), photo.predict(img, box, own)
+    for k in a["pose8d"]:
+        assert b["pose8d"][k] == pytest.approx(a["pose8d"][k], abs=1e-4), k
+    K = np.array([[220.0, 0, 100], [0, 220, 75], [0, 0, 1]])  # square pixels, unlike `own`
+    [c], [d] = network.predict(img, box, K), photo.predict(img, box, K)
+    assert _residual(d, K) < _residual(c, K)
+    photo.model.cfg.fit_camera = "lens"
+    with pytest.raises(Bike8dError, match="model.fit_camera: 'lens'"):
+        photo.predict(img, box, K)
