@@ -18,7 +18,7 @@ from PIL import Image
 from bike8d.data.loader import RealDataset, SyntheticDataset, kappa_mu, load_split
 from bike8d.errors import Bike8dError
 from bike8d.evaluate import evaluate_checkpoint
-from bike8d.model.checkpoint import default_weights, read_checkpoint
+from bike8d.model.checkpoint import default_weights, model_config, read_checkpoint
 from bike8d.model.config import FIT_PREFIX, network_fields
 from bike8d.model.network import build_network
 from bike8d.predictor import Predictor
@@ -70,7 +70,8 @@ def test_shipped_configs_load(name):
         cpu = vars(load_config(ROOT / "configs" / "cpu.yaml").model)
         photo = vars(cfg.model)
         assert network_fields(photo) == network_fields(cpu) and cfg.train.init == "default"
-        shipped = read_checkpoint(default_weights())[1]["config"]["model"]
+        # the shipped config as the package loads it (fields added since it was made at their defaults)
+        shipped = vars(model_config(read_checkpoint(default_weights())[1]))
         assert {k: v for k, v in photo.items() if k.startswith(FIT_PREFIX)} == {
             k: v for k, v in shipped.items() if k.startswith(FIT_PREFIX)
         }
