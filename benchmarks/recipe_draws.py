@@ -24,7 +24,6 @@ something), for every number above.
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import os
 import sys
@@ -32,20 +31,18 @@ import sys
 import numpy as np
 
 from bike8d.atomic import write_json_atomic
+from bike8d.errors import Bike8dError
+from bike8d.metrics.evaluate_files import read_json
 
 BOXES = ("cyclist", "bicycle")
 PHOTO_LINES = ("mean_heading", "median_heading", "pck01_pose", "facing", "front_rear")
 
 
 def _metrics(folder: str) -> dict:
-    path = os.path.join(folder, "metrics.json")
     try:
-        with open(path) as f:
-            return json.load(f)
-    except FileNotFoundError:
-        raise SystemExit(f"{path}: not found (a real_photos.py or bike8d evaluate --out folder)") from None
-    except json.JSONDecodeError as e:
-        raise SystemExit(f"{path}: not JSON ({e})") from None
+        return read_json(os.path.join(folder, "metrics.json"), "a real_photos.py or bike8d evaluate output")
+    except Bike8dError as e:
+        raise SystemExit(str(e)) from None
 
 
 def read_draw(spec: str) -> dict:

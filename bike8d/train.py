@@ -223,10 +223,11 @@ def real_step(model, optimizer, batch: dict, cfg: Config) -> dict[str, torch.Ten
     set_real_mode(net)
     reproj = "reproj" in cfg.loss.active(REAL_TERMS)
     # a fixed-camera network sees every image through the SPEC camera: its pose projects through that one
+    # (spec_cameras: the whole batch, its K, C, R replaced)
     camera = batch if net.cfg.camera_aware or not reproj else spec_cameras(batch)
     out = model(batch["crop"], batch["image"], batch["box_info"], real=not reproj, camera=camera,
                 feats_k=batch.get("feats_k"))
-    terms = compute_losses(out, {**batch, **camera}, cfg.loss, real=True, pairs=net.cfg.keypoint_pairs)
+    terms = compute_losses(out, camera, cfg.loss, real=True, pairs=net.cfg.keypoint_pairs)
     if not terms:
         return {}
     loss = total_loss(terms, cfg.loss)

@@ -64,7 +64,7 @@ def test_recipes_against_the_first_welch_t(tmp_path):
 
 
 def test_bad_input_names_the_file(tmp_path):
-    with pytest.raises(SystemExit, match="nope/metrics.json: not found"):
+    with pytest.raises(SystemExit, match="nope/metrics.json: no such file"):
         rd.read_draw(str(tmp_path / "nope"))
     (tmp_path / "odd").mkdir()
     (tmp_path / "odd" / "metrics.json").write_text(json.dumps({"cyclist": {}}))

@@ -144,11 +144,10 @@ def retarget_translation(T: torch.Tensor, K_train: torch.Tensor, K: torch.Tensor
     centre C, R = I, the same pixel): the ground keypoint keeps its pixel, and its depth scales by the
     focal-length ratio (fx + fy) / (fx_train + fy_train) -- an object of the same apparent size is
     farther for a longer focal length. K_train, K (3, 3) or (..., 3, 3); C (3,) or (..., 3)."""
+    K, Kt = K.to(T.dtype), K_train.to(T.dtype)
     Xc = T - C
-    uv1 = (K_train.to(T.dtype) @ Xc[..., None])[..., 0]
+    uv1 = (Kt @ Xc[..., None])[..., 0]
     uv = uv1[..., :2] / uv1[..., 2:3]
-    K = K.to(T.dtype)
-    Kt = K_train.to(T.dtype)
     z = Xc[..., 2] * (K[..., 0, 0] + K[..., 1, 1]) / (Kt[..., 0, 0] + Kt[..., 1, 1])
     x = (uv[..., 0] - K[..., 0, 2]) * z / K[..., 0, 0]
     y = (uv[..., 1] - K[..., 1, 2]) * z / K[..., 1, 1]
