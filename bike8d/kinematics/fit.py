@@ -30,6 +30,8 @@ from bike8d.kinematics.pose import (
     DOMAIN_CENTRE,
     DOMAIN_HALF,
     PERIODIC,
+    T_X,
+    T_Z,
     THETA_P,
     THETA_S,
 )
@@ -173,6 +175,28 @@ def assign_pairs(kp2d: torch.Tensor, reference: torch.Tensor) -> torch.Tensor:
 def project_to_crop(canonical, pose, K, C, box, crop_size: int = 512, R=None) -> torch.Tensor:
     """H_b(Proj(repose(canonical, pose))) in normalised crop coordinates, (B, 11, 2)."""
     return world_to_crop(repose(canonical, pose), K, C, box, crop_size, R)
+
+
+def spread_2d(points: torch.Tensor) -> torch.Tensor:
+    """(B,) mean distance of points (B, N, 2) from their centroid: how large a keypoint set is, whatever
+    its order (so the same for either naming of the handle and pedal pairs)."""
+    return (points - points.mean(-2, keepdim=True)).norm(dim=-1).mean(-1)
+
+
+def depth_from_keypoints(canonical, pose, kp2d, K, C, box, R=None, iters: int = 3,
+                         bounds: tuple[float, float] = (0.2, 5.0)) -> torch.Tensor:
+    """The pose (B, 8) moved along the viewing ray of its ground keypoint (which keeps its pixel) until its
+    projected keypoints spread as far as kp2d's (B, 11, 2), normalised crop units: depth x (projected
+    spread / kp2d spread), `iters` times (perspective makes one step inexact), each step's factor clamped
+    to `bounds`. Rotation, articulation and shape are unchanged."""
+    pose = pose.clone()
+    sl = slice(T_X, T_Z + 1)
+    C = C.to(pose.dtype).expand(len(pose), 3)
+    target = spread_2d(kp2d.to(pose.dtype)).clamp_min(1e-6)
+    for _ in range(iters):
+        s = (spread_2d(project_to_crop(canonical, pose, K, C, box, R=R).to(pose.dtype)) / target)
+        pose[:, sl] = C + (pose[:, sl] - C) * s.clamp(*bounds)[:, None]
+    return pose
 
 
 def keypoint_residual(canonical, pose, kp2d, K, C, box, R=None, named: bool = False) -> torch.Tensor:

@@ -148,6 +148,9 @@ class NetworkConfig:
     # works in (the SPEC camera scaled to the image: fx by the width, fy by the height), or "photo", the
     # photo's own intrinsics (--intrinsics / --fov / EXIF / a dataset's camera; without any, the same as
     # "network"); the forward's translation is re-read into them first (Bike8dNet.read)
+    fit_depth: str = "network"  # where the fit starts in depth: "network", the forward's (re-read by the
+    # focal ratio for fit_camera photo), or "keypoints", the pose moved along the ray through its ground
+    # keypoint until its projection spreads as far as Dec_2DK's keypoints (kinematics.depth_from_keypoints)
     fit_flip: bool = False  # flip test: the image flipped left-right read too, combined before the fit
     fit_half_turn: bool = False  # the fit run again from the yaw turned half a turn; the fitted pose whose
     # projection explains the keypoints better is kept (front told from rear by the 2D keypoints)

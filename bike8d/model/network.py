@@ -46,6 +46,7 @@ from bike8d.geometry.viewing import VIEW_INFO_DIM, decode_translation, ray_yaw, 
 from bike8d.kinematics.fit import (
     ARTICULATIONS,
     assign_pairs,
+    depth_from_keypoints,
     fit_articulation,
     keypoint_residual,
     project_to_crop,
@@ -270,7 +271,19 @@ class Bike8dNet(nn.Module):
         K = camera["K"]
         if fit_K is not None:
             seen, K = self.recamera(seen, camera["K"], fit_K, camera["C"]), fit_K
+        if self.cfg.fit_depth not in ("network", "keypoints"):
+            raise Bike8dError(f"model.fit_depth: {self.cfg.fit_depth!r}; expected network or keypoints")
+        if self.cfg.fit_depth == "keypoints":
+            seen = self.redepth(seen, K, camera["C"], box, camera["R"])
         return out, self.fit(seen, K, camera["C"], box, camera["R"])
+
+    def redepth(self, out: dict, K, C, box, R=None) -> dict:
+        """The forward's answer with its depth re-read from Dec_2DK's keypoints (model.fit_depth keypoints:
+        kinematics.depth_from_keypoints); everything but the translation unchanged."""
+        pose = depth_from_keypoints(out["canonical"], out["pose"].double(), out["kp2d"].double(),
+                                    K.double(), C.double(), box.double(), R).to(out["pose"].dtype)
+        bike = self.bicycle(pose, out["canonical"] - self.kappa_mu)
+        return {**out, "pose": pose, "keypoints_3d": bike.keypoints_3d, "heading": bike.heading}
 
     def recamera(self, out: dict, K_from: torch.Tensor, K_to: torch.Tensor, C: torch.Tensor) -> dict:
         """The forward's answer `out` (pose, keypoints_3d, heading) re-read for the intrinsics K_to: the

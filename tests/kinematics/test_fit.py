@@ -7,7 +7,15 @@ import torch
 from bike8d.geometry.camera import Camera, depth, project
 from bike8d.geometry.crop import crop_points, normalise_crop
 from bike8d.kinematics.articulation import repose
-from bike8d.kinematics.fit import assign_pairs, fit_articulation, project_to_crop, refine_pose, similarity_2d
+from bike8d.kinematics.fit import (
+    assign_pairs,
+    depth_from_keypoints,
+    fit_articulation,
+    project_to_crop,
+    refine_pose,
+    similarity_2d,
+    spread_2d,
+)
 from bike8d.kinematics.keypoints import (
     FRONT_WHEEL_CENTER,
     LEFT_HANDLE,
@@ -219,3 +227,34 @@ def test_per_sample_swap_penalties():
     err = _wrap(fit[:, THETA_P] - sc["pose"][:, THETA_P]).abs()
     assert err[8:].max() <= 0.5 + 1e-9
     assert torch.minimum(err[:8], 180 - err[:8]).median() <= 0.5 + 1e-9  # free: at least the axis is right
+
+
+def test_spread_2d_known_value_and_order_free():
+    square = torch.tensor([[[0.0, 0.0], [2.0, 0.0], [2.0, 2.0], [0.0, 2.0]]], dtype=torch.float64)
+    assert torch.allclose(spread_2d(square), torch.tensor([2.0**0.5], dtype=torch.float64))
+    assert torch.allclose(spread_2d(square[:, [2, 0, 3, 1]]), spread_2d(square))
+    assert torch.allclose(spread_2d(3 * square + 7), 3 * spread_2d(square))
+
+
+@pytest.mark.parametrize("factor", [0.4, 1.0, 2.5])
+def test_depth_from_keypoints_finds_the_depth_of_exact_keypoints(factor):
+    sc = _scene(16, seed=3)
+    start = sc["pose"].clone()
+    C = sc["C"]
+    start[:, T_X : T_Z + 1] = C + (sc["pose"][:, T_X : T_Z + 1] - C) * factor  # same ray, wrong depth
+    out = depth_from_keypoints(sc["kc"], start, sc["kp"], sc["K"], C, sc["box"])
+    assert torch.allclose(out[:, T_X : T_Z + 1], sc["pose"][:, T_X : T_Z + 1], atol=0.02)
+    assert torch.equal(out[:, :T_X], start[:, :T_X])  # rotation and articulation untouched
+    # the ground keypoint keeps its pixel
+    g = lambda p: project(p[:, None, T_X : T_Z + 1].numpy(), sc["K"].numpy(), sc["C"].numpy())
+    assert np.allclose(g(out), g(start), atol=1e-6)
+    # the input is not changed in place
+    assert torch.equal(start[:, T_X : T_Z + 1], C + (sc["pose"][:, T_X : T_Z + 1] - C) * factor)
+
+
+def test_depth_from_keypoints_clamps_each_step():
+    sc = _scene(4, seed=5)
+    far = sc["kp"] * 0.001  # keypoints a thousand times smaller: the bicycle far away, at most 5x a step
+    out = depth_from_keypoints(sc["kc"], sc["pose"], far, sc["K"], sc["C"], sc["box"], iters=1)
+    ratio = depth(out[:, None, T_X : T_Z + 1], sc["C"]) / depth(sc["pose"][:, None, T_X : T_Z + 1], sc["C"])
+    assert torch.allclose(ratio, torch.full_like(ratio, 5.0))

@@ -10,7 +10,7 @@ import torch
 
 from bike8d.cli import main
 from bike8d.errors import Bike8dError
-from bike8d.geometry.camera import Camera, camera_rotation
+from bike8d.geometry.camera import Camera, camera_rotation, project
 from bike8d.model.checkpoint import save_checkpoint
 from bike8d.model.config import NetworkConfig, update
 from bike8d.model.network import build_network
@@ -146,8 +146,6 @@ def test_predict_with_a_camera_file_and_a_datasets_cameras(tmp_path, fixed_model
 def _residual(p, K):
     """RMS pixels between a prediction's 3D keypoints, projected through K (C, R the SPEC's), and its
     network 2D keypoints."""
-    from bike8d.geometry.camera import project
-
     uv = project(np.asarray(p["keypoints_3d"]), np.asarray(K, float), np.asarray(Camera.default().C))
     return float(np.sqrt(((uv - np.asarray(p["keypoints_2d"])) ** 2).sum(-1).mean()))
 
@@ -170,3 +168,32 @@ def test_the_fit_through_the_photos_intrinsics(fixed_model):
     photo.model.cfg.fit_camera = "lens"
     with pytest.raises(Bike8dError, match="model.fit_camera: 'lens'"):
         photo.predict(img, box, K)
+
+
+def _spread(uv):
+    uv = np.asarray(uv, float)
+    return float(np.linalg.norm(uv - uv.mean(0), axis=1).mean())
+
+
+def test_the_depth_re_read_from_the_keypoints(fixed_model):
+    """model.fit_depth "keypoints": before the fit, the pose moves along its ground keypoint's ray until its
+    projection spreads as far as the network's 2D keypoints; without a fit after it that is the answer.
+    Other values: an error naming the field."""
+    img, box = _image(), [[40, 30, 110, 90]]
+    K = np.array([[220.0, 0, 100], [0, 220, 75], [0, 0, 1]])
+    network, keypoints = Predictor.from_checkpoint(fixed_model), Predictor.from_checkpoint(fixed_model)
+    for p in (network, keypoints):
+        p.model.cfg.fit_pose, p.model.cfg.fit_articulation, p.model.cfg.fit_half_turn = False, [], False
+        p.model.cfg.fit_camera = "photo"
+    keypoints.model.cfg.fit_depth = "keypoints"
+    [a], [b] = network.predict(img, box, K), keypoints.predict(img, box, K)
+    C = np.asarray(Camera.default().C)
+    proj = lambda p: project(np.asarray(p["keypoints_3d"]), K, C)
+    assert _spread(proj(b)) == pytest.approx(_spread(b["keypoints_2d"]), rel=0.02)
+    assert abs(_spread(proj(a)) / _spread(a["keypoints_2d"]) - 1) > 0.05  # the forward's own depth differs
+    ground = lambda p: project(np.array([[p["pose8d"][k] for k in ("t_x", "t_y", "t_z")]]), K, C)
+    np.testing.assert_allclose(ground(b), ground(a), atol=1e-3)  # along the same ray
+    assert b["pose8d"]["theta_y"] == pytest.approx(a["pose8d"]["theta_y"], abs=1e-4)
+    keypoints.model.cfg.fit_depth = "height"
+    with pytest.raises(Bike8dError, match="model.fit_depth: 'height'"):
+        keypoints.predict(img, box, K)
