@@ -47,6 +47,7 @@ from bike8d.kinematics.keypoints import FLIP_PAIRS, NAMES
 from bike8d.kinematics.pose import wrap_deg
 from bike8d.photos.draw import MAX_SIDE, overlay
 from bike8d.photos.images import camera_for, load_image
+from bike8d.photos.profiles import PROFILES, fit_profile, with_profile
 from bike8d.predictor import Predictor
 
 KINDS = {"cyclist": "bbox", "bicycle": "bbox_bicycle"}
@@ -275,6 +276,8 @@ def main() -> None:
     ap.add_argument("--out")
     ap.add_argument("--compare", nargs=2, metavar=("OUT_A", "OUT_B"),
                     help="only compare two earlier outputs of the same bicycles (paired bootstrap)")
+    ap.add_argument("--fit-profile", default="model", choices=sorted(PROFILES),
+                    help="test-time fit settings as `bike8d predict --fit-profile` (photos.profiles)")
     ap.add_argument("--fov", type=float, default=None,
                     help="horizontal field of view (deg) of photos without EXIF (default: SPEC camera's)")
     ap.add_argument("--segmenter", default=None, help="grey the background with this IS-Net ONNX first")
@@ -314,10 +317,11 @@ def main() -> None:
         return rescore(args, anns, images, earlier)
     kw = {"flip": args.flip or None}  # None: the model's own setting
     pred = Predictor.from_checkpoint(args.model, **kw) if args.model else Predictor.from_pretrained(**kw)
-    pred.model.cfg = inference_overrides(pred.model.cfg, args.set)
+    profile = fit_profile(args.fit_profile)
+    pred.model.cfg = inference_overrides(with_profile(pred.model.cfg, profile), args.set)
     photos = {i: load_image(os.path.join(args.data, im["file_name"])) for i, im in images.items()}
-    Ks = {i: Camera(K=camera_for(p, fov=None if p.focal_35mm else args.fov)[0], width=p.width,
-                    height=p.height) for i, p in photos.items()}
+    Ks = {i: Camera(K=camera_for(p, fov=None if p.focal_35mm else args.fov, default_fov=profile.fov)[0],
+                    width=p.width, height=p.height) for i, p in photos.items()}
     seen = {i: p.rgb for i, p in photos.items()}  # what the network sees
     if args.segmenter:
         from bike8d.photos.segmenter import Segmenter
@@ -325,7 +329,8 @@ def main() -> None:
         seg = Segmenter(args.segmenter)
         seen = {i: seg.suppress(rgb, cached_mask(seg, rgb, args.masks, images[i]["file_name"]))
                 for i, rgb in seen.items()}
-    metrics, tiles = {"model": pred.meta.get("path"), "segmenter": args.segmenter, "fov": args.fov,
+    metrics, tiles = {"model": pred.meta.get("path"), "fit_profile": args.fit_profile,
+                      "segmenter": args.segmenter, "fov": args.fov,
                       "split": args.split, "flip": args.flip, "set": args.set, "labels": args.labels,
                       "photos": len(images)}, []
     cams = [Ks[a["image_id"]] for a in anns]
@@ -362,10 +367,11 @@ def score_by_size(preds: list[dict], anns: list[dict], cams: list[Camera]) -> di
 def rescore(args, anns: list[dict], images: dict, earlier: dict) -> None:
     """`--rescore`: an earlier output's predictions (one a bicycle, in the annotations' order) scored
     against `--labels`, through the photos' cameras as that run chose them; with --out, its metrics.json."""
-    cams = {}
+    cams, default_fov = {}, fit_profile(earlier.get("fit_profile", "model")).fov
     for i, im in images.items():
         photo = load_image(os.path.join(args.data, im["file_name"]))
-        cams[i] = Camera(K=camera_for(photo, fov=None if photo.focal_35mm else args.fov)[0],
+        fov = None if photo.focal_35mm else args.fov
+        cams[i] = Camera(K=camera_for(photo, fov=fov, default_fov=default_fov)[0],
                          width=photo.width, height=photo.height)
     metrics = {**earlier, "labels": args.labels, "rescored": args.rescore}
     for kind in KINDS:

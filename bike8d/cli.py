@@ -84,6 +84,7 @@ def _predict(args):
         batch_size=args.batch_size,
         flip=args.flip,
         fit_camera=args.fit_camera,
+        fit_profile=args.fit_profile,
     )
     summary = predict_photos(args.paths, args.out, opts)
     n = sum(im["boxes"] for im in summary["images"])
@@ -236,6 +237,11 @@ def build_parser() -> argparse.ArgumentParser:
                    help="a fixed-camera model's test-time fit through the camera it works in (the SPEC's "
                    "scaled to the photo) or the photo's own intrinsics (--intrinsics / --fov / EXIF); "
                    "default: the model's model.fit_camera")
+    s.add_argument("--fit-profile", choices=("model", "photo"), default="model",  # photos.profiles.PROFILES
+                   help="test-time fit settings: model (the checkpoint's own) or photo (the network's "
+                   "rotation, the translation from the keypoints, square pixels of the SPEC field of view "
+                   "where the photo has no camera: better headings on the real dev set, worse on renders; "
+                   "docs/predict.md)")
     s.add_argument("--no-vis", action="store_true", help="no pictures, predictions only")
     s.set_defaults(fn=_predict)
 

@@ -203,12 +203,16 @@ def read_camera_file(path: str | os.PathLike) -> dict:
     return {"K": K, "C": C, "R": R}
 
 
-def camera_for(photo: Photo, K: np.ndarray | None = None, fov: float | None = None) -> tuple[np.ndarray, str]:
-    """-> (K (3, 3), source): "intrinsics", "fov", "exif" or "default" (SPEC §1, scaled to the image)."""
+def camera_for(photo: Photo, K: np.ndarray | None = None, fov: float | None = None,
+               default_fov: float | None = None) -> tuple[np.ndarray, str]:
+    """-> (K (3, 3), source): "intrinsics", "fov", "exif", then "profile" (square pixels of `default_fov`:
+    photos.profiles) or "default" (SPEC §1, scaled to the image)."""
     if K is not None:
         return np.asarray(K, float), "intrinsics"
     if fov is not None:
         return fov_intrinsics(fov, photo.width, photo.height), "fov"
     if photo.focal_35mm:
         return exif_intrinsics(photo.focal_35mm, photo.width, photo.height), "exif"
+    if default_fov is not None:
+        return fov_intrinsics(default_fov, photo.width, photo.height), "profile"
     return Camera.default(photo.width, photo.height).K, "default"

@@ -10,7 +10,8 @@ with a summary and a non-zero exit. Outputs are written atomically:
     OUT/predictions.json   SPEC §6 list (+ file_name, score, box_kind, heading_deg, pose_camera)
     OUT/run.json           the model, each photo's size and camera {K, C, R} with where K came from, errors
 
-Camera: K from --intrinsics, --fov, the photo's EXIF or the SPEC default (camera_for); C and R from
+Camera: K from --intrinsics, --fov, the photo's EXIF, the --fit-profile's field of view (photos.profiles)
+or the SPEC default (camera_for); C and R from
 --camera FILE (images.read_camera_file, which may give K too), else from the image's own `camera` when
 --detections names a COCO dataset whose images carry one (all of K, C, R), else the SPEC's. The
 predictions are in that camera's world frame, with `pose_camera` in its axes.
@@ -33,6 +34,7 @@ from bike8d.geometry.camera import Camera
 from bike8d.photos.boxes import BOX_KINDS, Box, Detections, check_box, read_detections
 from bike8d.photos.draw import picture
 from bike8d.photos.images import camera_for, list_images, load_image
+from bike8d.photos.profiles import fit_profile, with_profile
 from bike8d.predictor import Predictor
 
 log = logging.getLogger(__name__)
@@ -56,6 +58,7 @@ class PredictOptions:
     batch_size: int = 16
     flip: bool | None = None  # --flip: the flip test (the network reads the photo mirrored too)
     fit_camera: str | None = None  # --fit-camera: network or photo (model.fit_camera; None: the model's)
+    fit_profile: str = "model"  # --fit-profile: photos.profiles (--fit-camera / --flip still win)
 
 
 def relative_names(paths: list[str], images: list[str]) -> dict[str, str]:
@@ -125,13 +128,13 @@ def _camera(photo, name: str, opts: PredictOptions, detections: Detections | Non
     W, H = photo.width, photo.height
     if opts.camera is not None:
         K, source = ((opts.camera["K"], "camera file") if opts.camera["K"] is not None
-                     else camera_for(photo, opts.K, opts.fov))
+                     else camera_for(photo, opts.K, opts.fov, fit_profile(opts.fit_profile).fov))
         cam = Camera(K=np.asarray(K, float), C=opts.camera["C"], R=opts.camera["R"], width=W, height=H)
         return cam, source
     if detections is not None and name in detections.cameras and opts.K is None and opts.fov is None:
         c = detections.cameras[name]
         return Camera(K=c.K, C=c.C, R=c.R, width=W, height=H), "dataset"
-    K, source = camera_for(photo, opts.K, opts.fov)
+    K, source = camera_for(photo, opts.K, opts.fov, fit_profile(opts.fit_profile).fov)
     return Camera(K=np.asarray(K, float), width=W, height=H), source
 
 
@@ -167,8 +170,12 @@ def predict_photos(paths: list[str], out: str | os.PathLike, opts: PredictOption
         from bike8d.photos.detector import OnnxDetector
 
         detector = OnnxDetector(opts.detector, opts.detector_layout, score_threshold=opts.min_score)
-    kw = dict(batch_size=opts.batch_size, flip=opts.flip, fit_camera=opts.fit_camera)
+    profile = fit_profile(opts.fit_profile)
+    kw = dict(batch_size=opts.batch_size, flip=opts.flip)
     predictor = Predictor.from_checkpoint(opts.model, **kw) if opts.model else Predictor.from_pretrained(**kw)
+    predictor.model.cfg = with_profile(predictor.model.cfg, profile)
+    if opts.fit_camera is not None:
+        predictor.model.cfg.fit_camera = opts.fit_camera
     segmenter = None
     if opts.segmenter is not None:
         from bike8d.photos.segmenter import Segmenter
@@ -209,7 +216,8 @@ def predict_photos(paths: list[str], out: str | os.PathLike, opts: PredictOption
     run.flush()
     write_json_atomic(out / "predictions.json", run.predictions)
     box_source = ["--box", "--detections", "--detector"][sources.index(True)]
-    summary = {"model": predictor.meta.get("path"), "segmenter": opts.segmenter, "box_source": box_source,
+    summary = {"model": predictor.meta.get("path"), "fit_profile": opts.fit_profile,
+               "segmenter": opts.segmenter, "box_source": box_source,
                "box_kind": opts.box_kind, "images": run.images, "errors": run.errors}
     write_json_atomic(out / "run.json", summary, indent=1)
     summary["pictures"] = run.pictures

@@ -86,6 +86,9 @@ def test_camera_order_intrinsics_fov_default(tmp_path):
     assert s == "fov" and K[0, 0] == pytest.approx(100.0)  # half width / tan 45
     K, s = im.camera_for(p)
     assert s == "default" and np.allclose(K, Camera.default(200, 100).K)
+    K, s = im.camera_for(p, default_fov=90.0)  # a fit profile's field of view: after everything else
+    assert s == "profile" and K[0, 0] == K[1, 1] == pytest.approx(100.0)
+    assert im.camera_for(p, fov=60.0, default_fov=90.0)[1] == "fov"
 
 
 @pytest.mark.parametrize("text", ["1,2,3", "a,b,c,d", "0,1,1,1", "nan,1,1,1"])

@@ -1,0 +1,57 @@
+"""`bike8d predict --fit-profile`: named test-time fit settings for photographs (photos.profiles)."""
+
+import json
+
+import numpy as np
+import pytest
+
+from bike8d.cli import build_parser, main
+from bike8d.errors import Bike8dError
+from bike8d.geometry.camera import DEFAULT_K
+from bike8d.model.config import NetworkConfig
+from bike8d.photos.images import fov_intrinsics
+from bike8d.photos.profiles import PROFILES, SPEC_FOV_DEG, fit_profile, with_profile
+from tests.photos.test_cameras import fixed_model  # noqa: F401 (a fixture)
+from tests.photos.test_run import photo
+
+
+def test_the_spec_field_of_view_gives_the_spec_intrinsics():
+    assert SPEC_FOV_DEG == pytest.approx(35.489, abs=1e-3)
+    np.testing.assert_allclose(fov_intrinsics(SPEC_FOV_DEG, 512, 512), DEFAULT_K)
+
+
+def test_profiles_override_only_fit_fields_and_leave_the_config_alone():
+    cfg = NetworkConfig()
+    photo_cfg = with_profile(cfg, fit_profile("photo"))
+    assert (photo_cfg.fit_camera, photo_cfg.fit_depth) == ("photo", "keypoints")
+    assert photo_cfg.fit_pose_prior[1:5] == [0.5] * 4  # the network's rotation and steering kept
+    assert (cfg.fit_camera, cfg.fit_depth) == ("network", "network")  # a new config, not changed in place
+    assert with_profile(cfg, fit_profile("model")) == cfg
+    assert all(k.startswith("fit_") for p in PROFILES.values() for k in p.overrides)
+    with pytest.raises(Bike8dError, match="unknown profile 'fast'"):
+        fit_profile("fast")
+
+
+def test_the_command_line_offers_every_profile():
+    action = next(a for a in build_parser()._subparsers._group_actions[0].choices["predict"]._actions
+                  if a.dest == "fit_profile")
+    assert sorted(action.choices) == sorted(PROFILES) and action.default == "model"
+
+
+def test_predict_with_the_photo_profile(tmp_path, fixed_model):  # noqa: F811
+    photo(tmp_path / "a.jpg", (200, 100))
+    runs = {}
+    for name in ("model", "photo"):
+        out = tmp_path / name
+        assert main(["predict", str(tmp_path / "a.jpg"), "--box", "10,10,100,80", "--out", str(out),
+                     "--model", str(fixed_model), "--fit-profile", name, "--no-vis"]) == 0
+        runs[name] = json.loads((out / "run.json").read_text())
+        runs[name]["pred"] = json.loads((out / "predictions.json").read_text())[0]
+    [m], [p] = runs["model"]["images"], runs["photo"]["images"]
+    assert runs["photo"]["fit_profile"] == "photo" and m["camera_source"] == "default"
+    # no EXIF: square pixels of the SPEC field of view (fx = 800 * 200 / 512 both ways), not SPEC-scaled
+    assert p["camera_source"] == "profile"
+    np.testing.assert_allclose(np.asarray(p["camera"]["K"])[[0, 1], [0, 1]], [312.5, 312.5])
+    np.testing.assert_allclose(np.asarray(m["camera"]["K"])[[0, 1], [0, 1]], [312.5, 156.25])
+    a, b = runs["model"]["pred"]["pose8d"], runs["photo"]["pred"]["pose8d"]
+    assert a["t_z"] != pytest.approx(b["t_z"], abs=1e-3)  # the photo fit gives another answer
