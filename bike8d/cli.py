@@ -284,6 +284,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument(
         "--set", action="append", default=[], metavar="KEY=VALUE", help="override a model.fit_* field"
     )
+    s.add_argument("--fit-profile", choices=("model", "photo"), default="model",  # photos.profiles.PROFILES
+                   help="the test-time fit settings of `bike8d predict --fit-profile` (before --set)")
     s.add_argument(
         "--backgrounds", default="checkpoint", metavar="checkpoint|procedural|DIR",
         help="behind the renders: the checkpoint's train.backgrounds photos (default; procedural scenes when "

@@ -130,6 +130,7 @@ def evaluate_checkpoint(
     fit: list[str] | None = None,
     overrides: list[str] = (),
     backgrounds: str = "checkpoint",
+    fit_profile: str = "model",
 ) -> dict:
     """Predict `split` ("all": every sample) of dataset `data` with `checkpoint` (file or run folder); write
     OUT/predictions.json
@@ -137,9 +138,13 @@ def evaluate_checkpoint(
     checkpoint's model.fit_articulation, and "pose" its model.fit_pose; [] for the network's own).
     `backgrounds` behind the renders: "checkpoint" (its train.backgrounds photos, else procedural scenes),
     "procedural" (the same scenes for every checkpoint), or a folder of photos; seeded per sample.
-    Returns the metrics."""
+    `fit_profile`: photos.profiles' model.fit_* settings first (the samples keep their own cameras), then
+    `overrides`. Returns the metrics."""
+    from bike8d.photos import profiles
+
     model, meta = load_model(checkpoint, device)
-    model.cfg = inference_overrides(model.cfg, list(overrides))
+    cfg = profiles.with_profile(model.cfg, profiles.fit_profile(fit_profile))
+    model.cfg = inference_overrides(cfg, list(overrides))
     if fit is not None:
         model.cfg = dataclasses.replace(
             model.cfg, fit_articulation=[a for a in fit if a != "pose"], fit_pose="pose" in fit
@@ -176,7 +181,7 @@ def parse_fit(text: str | None) -> list[str] | None:
 def evaluate_from_cli(args) -> None:
     m = evaluate_checkpoint(
         args.checkpoint, args.data, args.out, split=args.split, fit=parse_fit(args.fit), overrides=args.set,
-        backgrounds=args.backgrounds,
+        backgrounds=args.backgrounds, fit_profile=args.fit_profile,
     )
     mae = m.get("mae", {})
     print(f"n={m.get('n')} " + " ".join(f"{k}={v:.3g}" for k, v in mae.items() if isinstance(v, float)))

@@ -389,6 +389,13 @@ def test_past_the_paper_options_train_evaluate_and_predict(sets, tmp_path, pairs
     pf = json.loads((tmp_path / "fit" / "predictions.json").read_text())
     pp = json.loads((tmp_path / "plain" / "predictions.json").read_text())
     assert [p["pose8d"]["theta_p"] for p in pf] != [p["pose8d"]["theta_p"] for p in pp]
+    # a fit profile is its model.fit_* settings, as --set would give them
+    from bike8d.photos.profiles import PROFILES
+
+    sets = [f"model.{k}={json.dumps(v)}" for k, v in PROFILES["photo"].overrides.items()]
+    profiled = evaluate_checkpoint(run, synth, tmp_path / "profile", fit_profile="photo")
+    assert profiled["mae"] == evaluate_checkpoint(run, synth, tmp_path / "set", overrides=sets)["mae"]
+    assert profiled["mae"] != fitted["mae"]
     pred = Predictor.from_checkpoint(run)
     img = np.asarray(Image.open(Path(synth) / "00000.png").convert("RGB"))
     out = pred.predict(img, [[30, 30, 30, 25]])
