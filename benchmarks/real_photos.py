@@ -72,6 +72,13 @@ def either_way_round(uv: np.ndarray, kp: np.ndarray, d: np.ndarray, side_px: flo
     return out
 
 
+def photo_camera(photo, fov: float | None, default_fov: float | None) -> Camera:
+    """A dev-set photo's camera: its EXIF focal length, else `fov` (--fov), else the fit profile's
+    `default_fov`, else the SPEC camera scaled to it (photos.images.camera_for)."""
+    K = camera_for(photo, fov=None if photo.focal_35mm else fov, default_fov=default_fov)[0]
+    return Camera(K=K, width=photo.width, height=photo.height)
+
+
 def labelled_as(anns: list[dict], labels: str) -> list[dict]:
     """The annotations scored against the first labelling (as they are), the independent second one
     (`keypoints_second`, `heading_deg_second`, `view_second`: scripts/real_dev.py), or the mean of both
@@ -320,8 +327,7 @@ def main() -> None:
     profile = fit_profile(args.fit_profile)
     pred.model.cfg = inference_overrides(with_profile(pred.model.cfg, profile), args.set)
     photos = {i: load_image(os.path.join(args.data, im["file_name"])) for i, im in images.items()}
-    Ks = {i: Camera(K=camera_for(p, fov=None if p.focal_35mm else args.fov, default_fov=profile.fov)[0],
-                    width=p.width, height=p.height) for i, p in photos.items()}
+    Ks = {i: photo_camera(p, args.fov, profile.fov) for i, p in photos.items()}
     seen = {i: p.rgb for i, p in photos.items()}  # what the network sees
     if args.segmenter:
         from bike8d.photos.segmenter import Segmenter
@@ -369,10 +375,7 @@ def rescore(args, anns: list[dict], images: dict, earlier: dict) -> None:
     against `--labels`, through the photos' cameras as that run chose them; with --out, its metrics.json."""
     cams, default_fov = {}, fit_profile(earlier.get("fit_profile", "model")).fov
     for i, im in images.items():
-        photo = load_image(os.path.join(args.data, im["file_name"]))
-        fov = None if photo.focal_35mm else args.fov
-        cams[i] = Camera(K=camera_for(photo, fov=fov, default_fov=default_fov)[0],
-                         width=photo.width, height=photo.height)
+        cams[i] = photo_camera(load_image(os.path.join(args.data, im["file_name"])), args.fov, default_fov)
     metrics = {**earlier, "labels": args.labels, "rescored": args.rescore}
     for kind in KINDS:
         preds = json.load(open(os.path.join(args.rescore, f"predictions_{kind}.json")))

@@ -139,12 +139,8 @@ class Predictor:
     """A trained network on the CPU (or `device`) for images and boxes from any 2D detector."""
 
     def __init__(self, model, meta: dict | None = None, device: str | torch.device = "cpu",
-                 batch_size: int = 16, flip: bool | None = None, fit_camera: str | None = None):
-        """flip: the flip test (None: the model's model.fit_flip); fit_camera: "network" or "photo", the
-        camera a fixed-camera network's test-time fit projects through (None: the model's
-        model.fit_camera)."""
-        if fit_camera is not None:
-            model.cfg.fit_camera = fit_camera
+                 batch_size: int = 16, flip: bool | None = None):
+        """flip: the flip test (None: the model's model.fit_flip)."""
         self.model = model.to(device).eval()
         self.flip = model.cfg.fit_flip if flip is None else bool(flip)
         self.meta = meta or {}

@@ -194,7 +194,7 @@ def depth_from_keypoints(canonical, pose, kp2d, K, C, box, R=None, iters: int = 
     C = C.to(pose.dtype).expand(len(pose), 3)
     target = spread_2d(kp2d.to(pose.dtype)).clamp_min(1e-6)
     for _ in range(iters):
-        s = (spread_2d(project_to_crop(canonical, pose, K, C, box, R=R).to(pose.dtype)) / target)
+        s = spread_2d(project_to_crop(canonical, pose, K, C, box, R=R).to(pose.dtype)) / target
         pose[:, sl] = C + (pose[:, sl] - C) * s.clamp(*bounds)[:, None]
     return pose
 

@@ -282,8 +282,7 @@ class Bike8dNet(nn.Module):
         kinematics.depth_from_keypoints); everything but the translation unchanged."""
         pose = depth_from_keypoints(out["canonical"], out["pose"].double(), out["kp2d"].double(),
                                     K.double(), C.double(), box.double(), R).to(out["pose"].dtype)
-        bike = self.bicycle(pose, out["canonical"] - self.kappa_mu)
-        return {**out, "pose": pose, "keypoints_3d": bike.keypoints_3d, "heading": bike.heading}
+        return self._reposed(out, pose)
 
     def recamera(self, out: dict, K_from: torch.Tensor, K_to: torch.Tensor, C: torch.Tensor) -> dict:
         """The forward's answer `out` (pose, keypoints_3d, heading) re-read for the intrinsics K_to: the
@@ -293,6 +292,10 @@ class Bike8dNet(nn.Module):
         sl = slice(T_X, T_Z + 1)
         pose[:, sl] = retarget_translation(pose[:, sl].double(), K_from.double(), K_to.double(),
                                            C.double()).to(pose.dtype)
+        return self._reposed(out, pose)
+
+    def _reposed(self, out: dict, pose: torch.Tensor) -> dict:
+        """`out` with another pose (B, 8) and the keypoints_3d and heading it gives the same bicycle."""
         bike = self.bicycle(pose, out["canonical"] - self.kappa_mu)
         return {**out, "pose": pose, "keypoints_3d": bike.keypoints_3d, "heading": bike.heading}
 

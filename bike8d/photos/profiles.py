@@ -14,10 +14,11 @@ profile overrides, and the field of view it gives photos that come with no camer
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 
 from bike8d.errors import Bike8dError
 from bike8d.geometry.camera import DEFAULT_K, DEFAULT_SIZE
+from bike8d.model.config import update
 
 SPEC_FOV_DEG = math.degrees(2 * math.atan(DEFAULT_SIZE / 2 / DEFAULT_K[0, 0]))  # 35.49°
 
@@ -45,8 +46,6 @@ def fit_profile(name: str) -> FitProfile:
 
 
 def with_profile(model_cfg, profile: FitProfile):
-    """A model's config with the profile's model.fit_* overrides (a new config; the weights are untouched)."""
-    bad = sorted(k for k in profile.overrides if not hasattr(model_cfg, k))
-    if bad:
-        raise Bike8dError(f"fit profile: unknown model fields {bad}")
-    return replace(model_cfg, **profile.overrides)
+    """A model's config with the profile's model.fit_* overrides (a new config, checked and coerced as any
+    config override is: model.config.update; the weights are untouched)."""
+    return update(model_cfg, profile.overrides, "fit profile")

@@ -126,15 +126,16 @@ class _Run:
 def _camera(photo, name: str, opts: PredictOptions, detections: Detections | None) -> tuple[Camera, str]:
     """The photo's camera and where its K came from (module docstring)."""
     W, H = photo.width, photo.height
+    default_fov = fit_profile(opts.fit_profile).fov
     if opts.camera is not None:
         K, source = ((opts.camera["K"], "camera file") if opts.camera["K"] is not None
-                     else camera_for(photo, opts.K, opts.fov, fit_profile(opts.fit_profile).fov))
+                     else camera_for(photo, opts.K, opts.fov, default_fov))
         cam = Camera(K=np.asarray(K, float), C=opts.camera["C"], R=opts.camera["R"], width=W, height=H)
         return cam, source
     if detections is not None and name in detections.cameras and opts.K is None and opts.fov is None:
         c = detections.cameras[name]
         return Camera(K=c.K, C=c.C, R=c.R, width=W, height=H), "dataset"
-    K, source = camera_for(photo, opts.K, opts.fov, fit_profile(opts.fit_profile).fov)
+    K, source = camera_for(photo, opts.K, opts.fov, default_fov)
     return Camera(K=np.asarray(K, float), width=W, height=H), source
 
 
