@@ -89,7 +89,7 @@ class TrainConfig:
     frozen_real_passes: int = 10  # ... and the real set drawn this many times (flips, box kinds)
     init: str | None = None  # start from this checkpoint's weights: file, run folder or "default" (the
     # shipped model); fine-tuning. The network config must be the checkpoint's, or differ only in the
-    # crop encoder (ENCODER_KEYS): then every tensor of the same name and shape is loaded
+    # crop encoder (ENCODER_KEYS) or camera_aware: then every tensor of the same name and shape is loaded
     checkpoint_every: int = 200  # steps between last.safetensors writes (also at every epoch end)
     val_every: int = 1  # epochs between validations (loss terms, SPEC §7 metrics)
     val_max: int = 0  # samples used by intermediate validations (0: all); the final one uses all
@@ -294,7 +294,11 @@ def _scalars(metrics: dict, prefix: str = "val") -> dict[str, float]:
 
 
 ENCODER_KEYS = ("encoder", "encoder_t", "isnet_model", "sam_checkpoint", "sam_image_size", "share_encoder")
-# the fields train.init lets differ between the checkpoint and the network (init_weights)
+# the fields train.init lets differ between the checkpoint and the network (init_weights), with CAMERA_KEY
+CAMERA_KEY = "camera_aware"
+RETOLD = ("dec_t.2.weight", "dec_t.2.bias")  # Dec_T's output layer: its numbers mean another thing when
+# camera_aware changes (domain-normalised T against the ground keypoint's place and depth code)
+BOX_READERS = ("l_k.net.0.weight", "l_t.net.0.weight")  # the layers reading latent ++ box numbers
 
 
 def init_weights(net: Bike8dNet, mc: NetworkConfig, path: str) -> None:
@@ -303,11 +307,15 @@ def init_weights(net: Bike8dNet, mc: NetworkConfig, path: str) -> None:
     loads every tensor whose name and shape match, and says how many did not (a new crop encoder: the
     weights reading its maps start fresh). Where the checkpoint's crop encoder is kept whole and maps are
     added after its own (conv -> conv+isnet), a weight reading more input channels gets the checkpoint's
-    for the old ones and zeros for the new, so the network starts as the checkpoint's."""
+    for the old ones and zeros for the new, so the network starts as the checkpoint's.
+    A fixed-camera checkpoint may start a camera-aware network (or the other way round: `camera_aware`
+    differs): the encoders, Dec_2DK and every head but Dec_T's output layer are loaded, and L_K / L_T get
+    the checkpoint's weights on the latent vector and their own initial ones on the box numbers (CLIFF's
+    four against the view numbers)."""
     tensors, meta = read_checkpoint(default_weights() if path == "default" else path)
     saved = config_from_dict(meta["config"], f"train.init {path}").model
     diff = network_differences(to_dict(mc), to_dict(saved))  # the test-time fit may differ
-    if [k for k in diff if k not in ENCODER_KEYS]:
+    if [k for k in diff if k not in (*ENCODER_KEYS, CAMERA_KEY)]:
         raise Bike8dError(f"train.init {path}: its model config differs in {', '.join(diff)}")
     if not diff:
         load_weights(net, tensors, meta["path"])
@@ -316,6 +324,14 @@ def init_weights(net: Bike8dNet, mc: NetworkConfig, path: str) -> None:
     own = net.state_dict()
     sd = model_state(tensors)
     same = {k: v for k, v in sd.items() if k in own and own[k].shape == v.shape}
+    if CAMERA_KEY in diff:
+        for k in RETOLD:
+            same.pop(k, None)
+        for k in BOX_READERS:
+            if k in sd and k in own and k not in same:
+                w, n = own[k].clone(), mc.latent_dim
+                w[:, :n] = sd[k][:, :n]
+                same[k] = w
     old_maps = [k for k in sd if k.startswith("encoder_k.")]
     if old_maps and all(k in same for k in old_maps):  # the crop encoder kept, maps added after its own:
         for k, v in sd.items():  # the weights reading them get zeros for the new channels (old function)

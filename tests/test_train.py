@@ -538,3 +538,40 @@ def test_evaluate_backgrounds_choice(full_run, sets, tmp_path):
     assert a == b and a != procedural
     with pytest.raises(Bike8dError, match="no_such_folder"):
         evaluate_checkpoint(run, synth, tmp_path / "x", backgrounds=str(tmp_path / "no_such_folder"))
+
+
+def test_init_camera_aware_from_a_fixed_camera_checkpoint():
+    """configs/wild.yaml from the shipped (fixed-camera) model: the crop's keypoints are the checkpoint's
+    exactly (encoder and Dec_2DK loaded), L_K reads the latent vector with the checkpoint's weights and
+    the view numbers with its own, and Dec_T's output layer, whose numbers now mean another thing, is
+    the fresh network's."""
+    from bike8d.geometry.camera import DEFAULT_C, DEFAULT_K
+    from bike8d.model.checkpoint import default_weights, load_model
+    from bike8d.train import init_weights
+
+    cfg = load_config(ROOT / "configs" / "wild.yaml")
+    shipped, _ = load_model(default_weights())
+    torch.manual_seed(0)
+    net = build_network(cfg.model, shipped.kappa_mu)
+    fresh = {k: v.clone() for k, v in net.state_dict().items()}
+    init_weights(net, cfg.model, "default")
+    sd, ref = net.state_dict(), shipped.state_dict()
+    n = cfg.model.latent_dim
+    assert torch.equal(sd["l_k.net.0.weight"][:, :n], ref["l_k.net.0.weight"][:, :n])
+    assert torch.equal(sd["l_k.net.0.weight"][:, n:], fresh["l_k.net.0.weight"][:, n:])
+    assert sd["l_k.net.0.weight"].shape[1] > ref["l_k.net.0.weight"].shape[1]
+    assert torch.equal(sd["dec_t.2.weight"], fresh["dec_t.2.weight"])
+    assert not torch.equal(sd["dec_t.2.weight"], ref["dec_t.2.weight"])
+    assert torch.equal(sd["dec_r.2.weight"], ref["dec_r.2.weight"])
+    net.eval()
+    shipped.eval()
+    side = cfg.model.crop_size
+    crop = torch.rand(2, 3, side, side, generator=torch.Generator().manual_seed(1))
+    box = torch.tensor([[180.0, 200.0, 150.0, 110.0]])
+    camera = {"K": torch.tensor(DEFAULT_K).expand(2, 3, 3), "C": torch.tensor(DEFAULT_C).expand(2, 3),
+              "R": torch.eye(3).expand(2, 3, 3), "box": box.expand(2, 4),
+              "size": torch.tensor([[512.0, 512.0]]).expand(2, 2)}
+    with torch.no_grad():
+        a = shipped(crop, torch.zeros(2, 3, 8, 8), torch.zeros(2, 4), real=True)["kp2d"]
+        b = net(crop, torch.zeros(2, 3, 8, 8), torch.zeros(2, 4), real=True, camera=camera)["kp2d"]
+    torch.testing.assert_close(a, b, atol=1e-6, rtol=0)
