@@ -1,24 +1,22 @@
 """The any-camera issue's ratios: random-camera MAEs over paper-camera ones, on all samples and on the
 random-camera samples that look like the paper camera's.
 
-    python benchmarks/camera_ratios.py --paper DATA EVAL_DIR --random RANDVAL EVAL_DIR [--split-paper val] [--split-random all]
+    python benchmarks/camera_ratios.py --paper DATA EVAL_DIR --random RANDVAL EVAL_DIR [--json OUT]
 
 EVAL_DIR: a `bike8d evaluate` output (its predictions.json) on that set; DATA the paper-camera set
 (its `val` split), RANDVAL the random-camera one (every frame). Prints per parameter the paper-camera
 MAE, the random-camera MAE and their ratio, then the same ratio on subsets of the random-camera set:
 
 - **paper size**: the bicycle's box (its longer side, px) within the paper set's 5-95 % range;
-- **paper size and view**: also seen from within the paper set's 5-95 % range of elevation (the angle
-  of the ray to the ground keypoint below the horizon) and with the box's centre within the paper set's
-  range of distance from the principal point, in focal lengths.
+- **near the axis**: the box's centre no farther from the principal point, in focal lengths, than the
+  paper set's 95th percentile.
 
 The paper's camera shows every bicycle at about 12 m, near the optical axis, 3-4 degrees from above; a
-random camera shows it at 2.5-40 m, up to 50 degrees off the axis and up to 30 degrees from above, so a
-part of the whole-set ratio is the set's own spread of difficulty (a 20 px bicycle's steering is not
-seen through any camera). The subsets ask the other question: is the model as good through another
-camera on the views the paper camera shows? Then by the box's size in five bands, the random-camera
-MAE of the steering, the yaw and the depth relative to the distance. The whole-set MAEs are checked
-against the evaluation's own metrics.json.
+random camera shows it at 2.5-40 m, up to 50 degrees off the axis and up to 30 degrees from above. The
+subsets and bands say which of these the whole-set ratio comes from: is the model as good through another
+camera on the views the paper camera shows? Then, in bands of the box's size and of its distance from
+the axis, the random-camera MAE of the steering, the yaw and the depth (also over the distance). The
+whole-set MAEs are checked against the evaluation's own metrics.json.
 """
 
 from __future__ import annotations
@@ -33,6 +31,7 @@ from bike8d.kinematics.pose import PARAMS, TRANSLATION
 from bike8d.metrics.protocol import evaluate
 
 SIZE_BANDS = (0, 40, 80, 160, 320, 10_000)  # px, the bicycle box's longer side
+OFF_AXIS_BANDS = (0, 0.1, 0.2, 0.4, 0.7, 10)  # the box centre from the principal point, focal lengths
 
 
 def per_sample(data: str, eval_dir: str, split: str) -> tuple[np.ndarray, dict[str, np.ndarray], dict]:
@@ -51,7 +50,8 @@ def per_sample(data: str, eval_dir: str, split: str) -> tuple[np.ndarray, dict[s
         box = np.asarray(a.get("bbox_bicycle") or a["bbox"], float)
         size.append(max(box[2], box[3]))
         cam = im.get("camera") or {}
-        K = np.asarray(cam.get("K", [[800, 0, im["width"] / 2], [0, 800, im["height"] / 2], [0, 0, 1]]), float)
+        K = np.asarray(cam.get("K", [[800, 0, im["width"] / 2], [0, 800, im["height"] / 2], [0, 0, 1]]),
+                       float)
         C = np.asarray(cam.get("C", [0.0, -0.75, -12.0]), float)
         T = np.asarray([r["gt_" + PARAMS[i]] for i in TRANSLATION], float)
         ray = T - C
@@ -63,7 +63,8 @@ def per_sample(data: str, eval_dir: str, split: str) -> tuple[np.ndarray, dict[s
     m = json.load(open(Path(eval_dir) / "metrics.json"))
     for j, k in enumerate(PARAMS):  # the same samples and errors as the evaluation's own
         if not np.isclose(err[:, j].mean(), m["mae"][k], rtol=1e-6, atol=1e-9):
-            raise SystemExit(f"{eval_dir}: MAE of {k} {err[:, j].mean():.6g} is not metrics.json's {m['mae'][k]:.6g}")
+            raise SystemExit(f"{eval_dir}: MAE of {k} {err[:, j].mean():.6g} is not metrics.json's "
+                             f"{m['mae'][k]:.6g}")
     view = {"size": np.asarray(size), "elevation": np.asarray(elev), "off_axis": np.asarray(off),
             "distance": np.asarray(dist)}
     return err, view, m
@@ -72,6 +73,19 @@ def per_sample(data: str, eval_dir: str, split: str) -> tuple[np.ndarray, dict[s
 def within(values: np.ndarray, ref: np.ndarray) -> np.ndarray:
     lo, hi = np.percentile(ref, [5, 95])
     return (values >= lo) & (values <= hi)
+
+
+def band_rows(er: np.ndarray, values: np.ndarray, dist: np.ndarray, edges) -> list[dict]:
+    """The random-camera MAE of the steering, the yaw and the depth (also over the distance) by band."""
+    rows = []
+    for lo, hi in zip(edges[:-1], edges[1:]):
+        sel = (values >= lo) & (values < hi)
+        if sel.any():
+            e = er[sel]
+            rows.append({"band": [lo, hi], "n": int(sel.sum()),
+                         **{k: float(e[:, PARAMS.index(k)].mean()) for k in ("theta_s", "theta_y", "t_z")},
+                         "t_z_over_distance": float(np.mean(e[:, PARAMS.index("t_z")] / dist[sel]))})
+    return rows
 
 
 def main(argv: list[str] | None = None) -> dict:
@@ -84,33 +98,32 @@ def main(argv: list[str] | None = None) -> dict:
     args = ap.parse_args(argv)
     ep, vp, _ = per_sample(*args.paper, args.split_paper)
     er, vr, _ = per_sample(*args.random, args.split_random)
-    size = within(vr["size"], vp["size"])
-    view = size & within(vr["elevation"], vp["elevation"]) & (vr["off_axis"] <= np.percentile(vp["off_axis"], 95))
+    axis = float(np.percentile(vp["off_axis"], 95))
+    subsets = {"all": np.ones(len(er), bool), "paper size": within(vr["size"], vp["size"]),
+               "near the axis": vr["off_axis"] <= axis}
     paper = ep.mean(0)
-    rows = {"all": er.mean(0), "paper size": er[size].mean(0), "paper size and view": er[view].mean(0)}
-    counts = {"all": len(er), "paper size": int(size.sum()), "paper size and view": int(view.sum())}
-    print(f"paper camera: n = {len(ep)}; box {np.percentile(vp['size'], 5):.0f}-{np.percentile(vp['size'], 95):.0f}"
-          f" px, elevation {np.percentile(vp['elevation'], 5):.1f}-{np.percentile(vp['elevation'], 95):.1f} deg,"
-          f" off the axis <= {np.percentile(vp['off_axis'], 95):.3f} focal lengths")
-    print("| parameter | paper camera | " + " | ".join(f"random, {k} (n = {counts[k]}) | ratio" for k in rows) + " |")
+    rows = {k: er[sel].mean(0) for k, sel in subsets.items()}
+    counts = {k: int(sel.sum()) for k, sel in subsets.items()}
+    lo, hi = np.percentile(vp["size"], [5, 95])
+    elo, ehi = np.percentile(vp["elevation"], [5, 95])
+    print(f"paper camera: n = {len(ep)}; box {lo:.0f}-{hi:.0f} px, elevation {elo:.1f}-{ehi:.1f} deg, "
+          f"off the axis <= {axis:.3f} focal lengths (5-95 %)")
+    heads = " | ".join(f"random, {k} (n = {counts[k]}) | ratio" for k in rows)
+    print(f"| parameter | paper camera | {heads} |")
     print("|---|---|" + "---|---|" * len(rows))
     for j, k in enumerate(PARAMS):
         cells = " | ".join(f"{v[j]:.3f} | {v[j] / paper[j]:.2f}x" for v in rows.values())
         print(f"| {k} | {paper[j]:.3f} | {cells} |")
-    print("\nrandom cameras by the bicycle box's longer side:")
-    print("| box (px) | n | theta_s | theta_y | t_z | t_z error / distance |")
-    print("|---|---|---|---|---|---|")
-    bands = []
-    for lo, hi in zip(SIZE_BANDS[:-1], SIZE_BANDS[1:]):
-        sel = (vr["size"] >= lo) & (vr["size"] < hi)
-        if not sel.any():
-            continue
-        rel = float(np.mean(er[sel][:, PARAMS.index("t_z")] / vr["distance"][sel]))
-        bands.append({"band": [lo, hi], "n": int(sel.sum()),
-                      **{k: float(er[sel][:, PARAMS.index(k)].mean()) for k in ("theta_s", "theta_y", "t_z")},
-                      "t_z_over_distance": rel})
-        b = bands[-1]
-        print(f"| {lo}-{hi} | {b['n']} | {b['theta_s']:.1f} | {b['theta_y']:.1f} | {b['t_z']:.3f} | {rel:.3f} |")
+    bands = {"size": band_rows(er, vr["size"], vr["distance"], SIZE_BANDS),
+             "off_axis": band_rows(er, vr["off_axis"], vr["distance"], OFF_AXIS_BANDS)}
+    for name, unit in (("size", "the bicycle box's longer side, px"),
+                       ("off_axis", "the box centre's distance from the axis, focal lengths")):
+        print(f"\nrandom cameras by {unit}:")
+        print("| band | n | theta_s | theta_y | t_z | t_z error / distance |")
+        print("|---|---|---|---|---|---|")
+        for b in bands[name]:
+            print(f"| {b['band'][0]}-{b['band'][1]} | {b['n']} | {b['theta_s']:.1f} | {b['theta_y']:.1f} | "
+                  f"{b['t_z']:.3f} | {b['t_z_over_distance']:.3f} |")
     out = {"paper": dict(zip(PARAMS, paper.tolist())), "n_paper": len(ep), "counts": counts,
            **{k: dict(zip(PARAMS, v.tolist())) for k, v in rows.items()}, "bands": bands}
     if args.json:

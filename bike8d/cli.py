@@ -98,7 +98,7 @@ def _serve(args):
     from bike8d.serve.server import serve
 
     serve(args.host, args.port, model=args.model, data=args.data, detector=args.detector,
-          detector_layout=args.detector_layout, min_score=args.min_score)
+          detector_layout=args.detector_layout, min_score=args.min_score, fit_profile=args.fit_profile)
 
 
 def _train(args):
@@ -259,6 +259,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="boxes from a COCO-class ONNX detector")
     s.add_argument("--detector-layout", default="auto", choices=["auto", "yolov8", "yolox", "nms"])
     s.add_argument("--min-score", type=float, default=0.3, help="detector score threshold")
+    s.add_argument("--fit-profile", choices=("model", "photo"), default="model",  # photos.profiles.PROFILES
+                   help="the test-time fit of `bike8d predict --fit-profile` for every photo served")
     s.set_defaults(fn=_serve)
 
     s = sub.add_parser("train", help="train the 8D network")

@@ -341,7 +341,7 @@ def init_weights(net: Bike8dNet, mc: NetworkConfig, path: str) -> None:
                 same[k] = torch.cat([v, v.new_zeros(w.shape[0], w.shape[1] - v.shape[1], *w.shape[2:])], 1)
     net.load_state_dict(same, strict=False)
     fresh = [k for k in own if k not in same and not k.startswith(net.frozen_prefixes())]
-    log.info("initialised %d of %d tensors from %s (encoder changed: %s); %d new: %s",
+    log.info("initialised %d of %d tensors from %s (config differs in %s); %d new: %s",
              len(same), len(own), meta["path"], ", ".join(diff), len(fresh), ", ".join(fresh[:6]))
 
 

@@ -37,6 +37,7 @@ from bike8d.kinematics.keypoints import NAMES, SKELETON
 from bike8d.photos.boxes import Box, check_box, parse_box, read_detections
 from bike8d.photos.draw import picture
 from bike8d.photos.images import IMAGE_SUFFIXES, camera_for, parse_intrinsics
+from bike8d.photos.profiles import fit_profile, with_profile
 from bike8d.predictor import Predictor
 from bike8d.serve.labels import LabelConflict, LabelStore, UnknownImage
 from bike8d.serve.uploads import Limits, UploadError, display_name, read_photo
@@ -99,7 +100,8 @@ def default_examples() -> Path | None:
 
 
 def create_app(predictor: Predictor, data: str | None = None, detector=None,
-               examples: Path | None = None, limits: Limits | None = None) -> FastAPI:
+               examples: Path | None = None, limits: Limits | None = None,
+               profile: str = "model") -> FastAPI:
     """The app around one loaded `predictor`.
 
     Args:
@@ -107,8 +109,12 @@ def create_app(predictor: Predictor, data: str | None = None, detector=None,
         detector: a `photos.detector.OnnxDetector`, or None (boxes must be given).
         examples: a folder of example photos (with detections.json), or None.
         limits: upload caps (None: Limits()).
+        profile: the test-time fit for photos (photos.profiles, `bike8d predict --fit-profile`): set on
+            the predictor's model config here, and its field of view given to photos with no camera.
     """
     limits = limits or Limits()
+    chosen = fit_profile(profile)
+    predictor.model.cfg = with_profile(predictor.model.cfg, chosen)
     app = FastAPI(title="bike8d", version="0.1.0",
                   description="The 8D pose of bicycles from one photo, and a labelling tool for real photos "
                   "(docs/serve.md). Angles in degrees, lengths in metres, pixels in COCO coordinates.")
@@ -143,7 +149,8 @@ def create_app(predictor: Predictor, data: str | None = None, detector=None,
         if fov is not None and intrinsics:
             raise Bike8dError("give the camera one way: intrinsics or fov")
         try:
-            K, source = camera_for(photo, parse_intrinsics(intrinsics) if intrinsics else None, fov)
+            given = parse_intrinsics(intrinsics) if intrinsics else None
+            K, source = camera_for(photo, given, fov, chosen.fov)
             if box:
                 boxes = [Box(check_box(parse_box(box), photo.width, photo.height, "box"), kind=box_kind)]
             elif detector is not None:
@@ -178,14 +185,14 @@ def create_app(predictor: Predictor, data: str | None = None, detector=None,
 
     @app.get("/api/info", summary="The model, the keypoints and what this server offers")
     def info() -> dict:
-        return {"model": predictor.meta.get("path"), "keypoints": list(NAMES),
+        return {"model": predictor.meta.get("path"), "fit_profile": profile, "keypoints": list(NAMES),
                 "skeleton": [list(e) for e in SKELETON], "detector": detector is not None,
                 "labelling": None if store is None else str(store.root),
                 "limits": {"max_bytes": limits.max_bytes, "max_pixels": limits.max_pixels}}
 
     @app.post("/api/predict", summary="Predict the 8D pose of the bicycles in a photo",
               response_description="SPEC §6 predictions, one a box; headers X-Camera-Source (intrinsics, "
-              "fov, exif or default), X-Camera-K and X-Image-Size")
+              "fov, exif, profile or default), X-Camera-K and X-Image-Size")
     def predict(image: ImageField, box: BoxField = None, fov: FovField = None,
                 intrinsics: IntrinsicsField = None, box_kind: BoxKindField = "cyclist") -> JSONResponse:
         _, preds, _, headers = run(image, box, fov, intrinsics, box_kind)

@@ -42,7 +42,7 @@ def _import_uvicorn():
 
 
 def build(model: str | None = None, data: str | None = None, detector: str | None = None,
-          detector_layout: str = "auto", min_score: float = 0.3):
+          detector_layout: str = "auto", min_score: float = 0.3, fit_profile: str = "model"):
     """The app with the model loaded (once): a checkpoint or run folder, else the shipped model."""
     _import_uvicorn()
     from bike8d.serve.app import create_app, default_examples
@@ -52,7 +52,8 @@ def build(model: str | None = None, data: str | None = None, detector: str | Non
         from bike8d.photos.detector import OnnxDetector
 
         det = OnnxDetector(detector, detector_layout, score_threshold=min_score)
-    return create_app(load_predictor(model), data=data, detector=det, examples=default_examples())
+    return create_app(load_predictor(model), data=data, detector=det, examples=default_examples(),
+                      profile=fit_profile)
 
 
 def load_predictor(model: str | None = None):

@@ -32,7 +32,7 @@ def test_profiles_override_only_fit_fields_and_leave_the_config_alone():
         fit_profile("fast")
 
 
-@pytest.mark.parametrize("command", ["predict", "evaluate"])
+@pytest.mark.parametrize("command", ["predict", "evaluate", "serve"])
 def test_the_command_line_offers_every_profile(command):
     action = next(a for a in build_parser()._subparsers._group_actions[0].choices[command]._actions
                   if a.dest == "fit_profile")

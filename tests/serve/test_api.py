@@ -215,3 +215,27 @@ def test_shipped_model_on_an_example_photo():
     inside = (uv[:, 0] > x - w / 2) & (uv[:, 0] < x + 1.5 * w) & (uv[:, 1] > y - h / 2) \
         & (uv[:, 1] < y + 1.5 * h)
     assert inside.mean() > 0.8  # the keypoints are about the box
+
+
+def test_the_photo_profile_fits_through_square_pixels_of_the_spec_field_of_view(tiny_predictor, photos):
+    """create_app(profile="photo"): the profile's fit settings on the model, and a photo with no camera
+    gets square pixels of the SPEC's field of view (X-Camera-Source "profile"), as `bike8d predict
+    --fit-profile photo` gives it."""
+    import copy
+
+    from bike8d.errors import Bike8dError
+    from bike8d.photos.profiles import PROFILES
+
+    predictor = copy.deepcopy(tiny_predictor)
+    client = TestClient(create_app(predictor, profile="photo"))
+    assert client.get("/api/info").json()["fit_profile"] == "photo"
+    for key, value in PROFILES["photo"].overrides.items():
+        assert getattr(predictor.model.cfg, key) == value
+    r = post(client, "/api/predict", {"box": "10,20,100,80"})
+    assert r.status_code == 200 and r.headers["X-Camera-Source"] == "profile"
+    K = json.loads(r.headers["X-Camera-K"])
+    assert K[0][0] == pytest.approx(K[1][1]) == pytest.approx(160 / 512 * 800)  # the SPEC's 800 px at 512
+    r = post(client, "/api/predict", {"box": "10,20,100,80", "fov": "90"})
+    assert r.headers["X-Camera-Source"] == "fov"
+    with pytest.raises(Bike8dError, match="unknown profile"):
+        create_app(copy.deepcopy(tiny_predictor), profile="fast")
