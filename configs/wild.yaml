@@ -11,6 +11,10 @@
 #   bike8d synth --out MIX3 --camera random --random-camera-fraction 0.6 --rider-fraction 0.4 --num 10000 --seed 31
 #   OMP_NUM_THREADS=1 bike8d train --config configs/wild.yaml --data MIX3 --out runs/wild3 \
 #       --set train.init=runs/wild2 --set train.epochs=5 --set train.lr=3e-4 --set train.warmup_steps=100
+# Recipe C (docs/results.md, "One stage from the renders-only weights"): one stage from a cpu.yaml model,
+#   bike8d synth --out MIX41 --camera random --random-camera-fraction 0.6 --rider-fraction 0.4 --num 10000 --seed 41
+#   OMP_NUM_THREADS=2 bike8d train --config configs/wild.yaml --data MIX41 --out runs/wildC \
+#       --set train.init=CPU_MODEL --set train.epochs=6 --set train.lr=5e-4 --set train.warmup_steps=200
 model:
   encoder: conv
   crop_size: 192             # I_b side, px (paper 512)
