@@ -35,8 +35,10 @@ def eval_dataset(
             backgrounds,
             augment=False,
             background_scale=background_scale,
+            perspective=model_cfg.perspective_crop,
         )
-    return RealDataset(samples, root, model_cfg.crop_size, model_cfg.image_size, flip_p=0.0)
+    return RealDataset(samples, root, model_cfg.crop_size, model_cfg.image_size, flip_p=0.0,
+                       perspective=model_cfg.perspective_crop)
 
 
 @torch.inference_mode()
@@ -70,7 +72,8 @@ def predict(
         out, fitted = model.read(crop, image, batch["box_info"], cams, batch["box"], model.cfg.fit_flip)
         samples = [dataset.samples[int(i)] for i in batch["index"]]
         new = to_predictions(fitted, [s.bbox for s in samples], [s.image_id for s in samples],
-                             model.cfg.crop_size)
+                             model.cfg.crop_size,
+                             batch["K"].double().cpu().numpy() if model.cfg.perspective_crop else None)
         if not model.cfg.camera_aware:
             kc = fitted["canonical"].double().cpu().numpy()
             for p, k, s, Kn in zip(new, kc, samples, cams["K"].double().cpu().numpy()):
@@ -86,6 +89,7 @@ def predict(
                 model.cfg.delta_scale_m,
                 real=not synthetic,
                 pairs=model.cfg.keypoint_pairs,
+                perspective=model.cfg.perspective_crop,
             )
             for k, v in terms.items():
                 sums[k] = sums.get(k, 0.0) + float(v) * len(samples)

@@ -188,12 +188,17 @@ def loss_2DK(out, batch, pairs: str = "named", real: bool = False) -> torch.Tens
     return _masked_l2(out["kp2d"], target, vis, sym)
 
 
-def loss_2Dcon(out, batch, pairs: str = "named") -> torch.Tensor:
+def _on_crop(X: torch.Tensor, batch, perspective: bool) -> torch.Tensor:
+    """World points (B, N, 3) on the batch's crops (normalised; P_b with `perspective`)."""
+    return world_to_crop(X, batch["K"].to(X.dtype), batch["C"].to(X.dtype), batch["box"].to(X.dtype),
+                         R=_R(batch, X.dtype), perspective=perspective)
+
+
+def loss_2Dcon(out, batch, pairs: str = "named", perspective: bool = False) -> torch.Tensor:
     """Dec_2DK against the projected 3D keypoints; under "depth" naming the projected pairs are ordered
     by the predicted 3D keypoints' depth (the visibility labels travel with the keypoints)."""
     X = out["keypoints_3d"]
-    projected = world_to_crop(X, batch["K"].to(X.dtype), batch["C"].to(X.dtype), batch["box"].to(X.dtype),
-                              R=_R(batch, X.dtype))
+    projected = _on_crop(X, batch, perspective)
     target, vis, sym = _pair_targets(projected, batch["vis"], out["keypoints_3d"], batch, pairs, False)
     return _masked_l2(out["kp2d"], target, vis, sym)
 
@@ -208,7 +213,7 @@ def _align_shift_scale(p: torch.Tensor, q: torch.Tensor, m: torch.Tensor) -> tor
     return s[:, None, None] * a + qc
 
 
-def loss_reproj(out, batch, scale: float, align: bool = False) -> torch.Tensor:
+def loss_reproj(out, batch, scale: float, align: bool = False, perspective: bool = False) -> torch.Tensor:
     """The pose's 3D keypoints projected through the batch's camera onto the crop against the labelled
     2D keypoints (vis > 0), under the SPEC names (the pose decides which pedal is the left one): the
     real batches' only signal to the pose heads. Cauchy-robust, scale^2 log(1 + d^2 / scale^2) per
@@ -218,8 +223,7 @@ def loss_reproj(out, batch, scale: float, align: bool = False) -> torch.Tensor:
     the term then asks for the rotation, articulation and shape only, and leaves the translation, which
     the test-time fit sets from the keypoints anyway, to the renders."""
     X = out["keypoints_3d"]
-    projected = world_to_crop(X, batch["K"].to(X.dtype), batch["C"].to(X.dtype), batch["box"].to(X.dtype),
-                              R=_R(batch, X.dtype))
+    projected = _on_crop(X, batch, perspective)
     target = batch["kp2d"].to(X.dtype)
     m = (batch["vis"] > 0).to(X.dtype)
     if align:
@@ -315,11 +319,13 @@ def compute_losses(
     delta_scale_m: float = 0.1,
     real: bool = False,
     pairs: str = "named",
+    perspective: bool = False,
 ) -> dict[str, torch.Tensor]:
     """The active (unweighted) terms as {name: scalar}; a real batch gets only REAL_TERMS (2DK, aux, heat,
     reproj), a synthetic one every term but REAL_ONLY_TERMS.
     pairs: how Dec_2DK names the left/right pairs (model.keypoint_pairs): "named" (the SPEC's left /
-    right), "either" (no identity: the better assignment is scored) or "depth" (nearer, farther)."""
+    right), "either" (no identity: the better assignment is scored) or "depth" (nearer, farther).
+    perspective: the crops are perspective crops (model.perspective_crop): projections onto them by P_b."""
     terms: dict[str, torch.Tensor] = {}
     names = REAL_TERMS if real else tuple(n for n in ALL_TERMS if n not in REAL_ONLY_TERMS)
     for name in cfg.active(names):
@@ -334,7 +340,7 @@ def compute_losses(
         elif name == "2DK":
             terms[name] = loss_2DK(out, batch, pairs, real)
         elif name == "2Dcon":
-            terms[name] = loss_2Dcon(out, batch, pairs)
+            terms[name] = loss_2Dcon(out, batch, pairs, perspective)
         elif name == "aux":
             terms[name] = loss_aux(out, batch)
         elif name == "heat":
@@ -342,7 +348,7 @@ def compute_losses(
         elif name == "near":
             terms[name] = loss_near(out, batch, cfg.near_min_depth_m)
         elif name == "reproj":
-            terms[name] = loss_reproj(out, batch, cfg.reproj_scale, cfg.reproj_align)
+            terms[name] = loss_reproj(out, batch, cfg.reproj_scale, cfg.reproj_align, perspective)
     return terms
 
 

@@ -30,11 +30,12 @@ log = logging.getLogger(__name__)
 cv2.setNumThreads(1)  # OpenCV's spinning thread pool slows torch down badly on few cores (see data/loader.py)
 
 
-def prepare_inputs(rgb: np.ndarray, boxes: np.ndarray, crop_size: int, image_size: int) -> dict:
-    """Image (H, W, 3) uint8 + boxes (N, 4) -> inputs crop (N, 3, S, S), image (N, 3, F, F), box_info."""
+def prepare_inputs(rgb: np.ndarray, boxes: np.ndarray, crop_size: int, image_size: int, K=None) -> dict:
+    """Image (H, W, 3) uint8 + boxes (N, 4) -> inputs crop (N, 3, S, S), image (N, 3, F, F), box_info.
+    K (3, 3): perspective crops through this camera (model.perspective_crop); None: the affine H_b."""
     H, W = rgb.shape[:2]
     full = cv2.resize(rgb, (image_size, image_size), interpolation=cv2.INTER_AREA).transpose(2, 0, 1)
-    crops = np.stack([warp_crop(rgb, b, crop_size).transpose(2, 0, 1) for b in boxes])
+    crops = np.stack([warp_crop(rgb, b, crop_size, K=K).transpose(2, 0, 1) for b in boxes])
     return {
         "crop": torch.from_numpy(np.ascontiguousarray(crops)),
         "image": torch.from_numpy(np.ascontiguousarray(np.repeat(full[None], len(boxes), 0))),
@@ -44,8 +45,9 @@ def prepare_inputs(rgb: np.ndarray, boxes: np.ndarray, crop_size: int, image_siz
     }
 
 
-def to_predictions(out: dict, boxes: np.ndarray, image_ids, crop_size: int) -> list[dict]:
-    """Network outputs (batch) -> SPEC §6 dicts; keypoints_2d: Dec_2DK's, mapped back to the image."""
+def to_predictions(out: dict, boxes: np.ndarray, image_ids, crop_size: int, K=None) -> list[dict]:
+    """Network outputs (batch) -> SPEC §6 dicts; keypoints_2d: Dec_2DK's, mapped back to the image
+    (through each box's P_b with K (N, 3, 3), the cameras of perspective crops)."""
     pose = out["pose"].detach().double().cpu().numpy()
     kp3d = out["keypoints_3d"].detach().double().cpu().numpy()
     head = out["heading"].detach().double().cpu().numpy()
@@ -53,6 +55,7 @@ def to_predictions(out: dict, boxes: np.ndarray, image_ids, crop_size: int) -> l
         denormalise_crop(out["kp2d"].detach().double().cpu().numpy(), crop_size),
         np.asarray(boxes, float),
         crop_size,
+        None if K is None else np.asarray(K, float),
     )
     return [
         {
@@ -186,7 +189,8 @@ class Predictor:
             if camera is None:
                 log.info("no camera given: using the SPEC default camera scaled to %dx%d", W, H)
             cam = as_camera(camera, W, H)
-            parts.append(prepare_inputs(image, boxes, cfg.crop_size, cfg.image_size))
+            parts.append(prepare_inputs(image, boxes, cfg.crop_size, cfg.image_size,
+                                        cam.K if cfg.perspective_crop else None))
             meta += [(n, b, cam, image_id) for b in boxes]
         results: list[list[dict]] = [[] for _ in items]
         if not meta:
@@ -218,7 +222,8 @@ class Predictor:
             fit_K = t([n.K for n in nets])
         _, out = self.model.read(x["crop"], x["image"], x["box_info"], camera, camera["box"], self.flip,
                                  fit_K=fit_K)
-        preds = to_predictions(out, boxes, [r[3] for r in rows], self.model.cfg.crop_size)
+        preds = to_predictions(out, boxes, [r[3] for r in rows], self.model.cfg.crop_size,
+                               [c.K for c in nets] if self.model.cfg.perspective_crop else None)
         kc = out["canonical"].double().cpu().numpy()
         for p, k, cam, net in zip(preds, kc, cams, nets):
             if not aware:

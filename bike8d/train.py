@@ -203,9 +203,8 @@ def synthetic_step(model, optimizer, batch: dict, cfg: Config) -> dict[str, torc
     net = _unwrap(model)
     model.train()
     out = model(batch["crop"], batch["image"], batch["box_info"], camera=batch, feats_k=batch.get("feats_k"))
-    terms = compute_losses(
-        out, batch, cfg.loss, net.kappa_mu, net.cfg.delta_scale_m, pairs=net.cfg.keypoint_pairs
-    )
+    terms = compute_losses(out, batch, cfg.loss, net.kappa_mu, net.cfg.delta_scale_m,
+                           pairs=net.cfg.keypoint_pairs, perspective=net.cfg.perspective_crop)
     loss = total_loss(terms, cfg.loss)
     optimizer.zero_grad(set_to_none=True)
     loss.backward()
@@ -227,7 +226,8 @@ def real_step(model, optimizer, batch: dict, cfg: Config) -> dict[str, torch.Ten
     camera = batch if net.cfg.camera_aware or not reproj else spec_cameras(batch)
     out = model(batch["crop"], batch["image"], batch["box_info"], real=not reproj, camera=camera,
                 feats_k=batch.get("feats_k"))
-    terms = compute_losses(out, camera, cfg.loss, real=True, pairs=net.cfg.keypoint_pairs)
+    terms = compute_losses(out, camera, cfg.loss, real=True, pairs=net.cfg.keypoint_pairs,
+                           perspective=net.cfg.perspective_crop)
     if not terms:
         return {}
     loss = total_loss(terms, cfg.loss)
@@ -315,7 +315,7 @@ def init_weights(net: Bike8dNet, mc: NetworkConfig, path: str) -> None:
     tensors, meta = read_checkpoint(default_weights() if path == "default" else path)
     saved = config_from_dict(meta["config"], f"train.init {path}").model
     diff = network_differences(to_dict(mc), to_dict(saved))  # the test-time fit may differ
-    if [k for k in diff if k not in (*ENCODER_KEYS, CAMERA_KEY)]:
+    if [k for k in diff if k not in (*ENCODER_KEYS, CAMERA_KEY, "perspective_crop")]:
         raise Bike8dError(f"train.init {path}: its model config differs in {', '.join(diff)}")
     if not diff:
         load_weights(net, tensors, meta["path"])
@@ -431,6 +431,7 @@ def train(cfg: Config, data: str, out: str, real: str | None = None, resume: boo
         background_photos=cfg.train.background_photos,
         clean=cfg.train.clean,
         clean_box=cfg.train.clean_box,
+        perspective=mc.perspective_crop,
         looks=Looks(colour=cfg.train.colour, photo=cfg.train.photo, clutter=cfg.train.clutter,
                     mask_grey=cfg.train.mask_grey),
     )
@@ -439,7 +440,7 @@ def train(cfg: Config, data: str, out: str, real: str | None = None, resume: boo
     if real is not None:
         _, real_samples = load_split(real, "train", synthetic=False)
         real_ds = RealDataset(real_samples, real, mc.crop_size, mc.image_size, flip_p=cfg.train.flip_p,
-                              box_kind=cfg.train.box_kind)
+                              box_kind=cfg.train.box_kind, perspective=mc.perspective_crop)
 
     net = build_network(mc, torch.tensor(kappa_mu(train_samples))).to(device)
     if cfg.train.channels_last:

@@ -354,14 +354,16 @@ def test_ddp_two_processes(sets, tmp_path):
     assert json.loads((tmp_path / "ddp" / "metrics.json").read_text())["n"] == 6
 
 
-@pytest.mark.parametrize("pairs, camera_aware", [("depth", False), ("axial", False), ("axial", True)])
-def test_past_the_paper_options_train_evaluate_and_predict(sets, tmp_path, pairs, camera_aware):
-    """Heatmap head + heat/near terms + pair naming + test-time fit (+ the camera-aware mode), end to end
-    on the tiny sets (real batches included)."""
+@pytest.mark.parametrize("pairs, camera_aware, perspective", [
+    ("depth", False, False), ("axial", False, False), ("axial", True, False), ("axial", True, True)])
+def test_past_the_paper_options_train_evaluate_and_predict(sets, tmp_path, pairs, camera_aware, perspective):
+    """Heatmap head + heat/near terms + pair naming + test-time fit (+ the camera-aware mode, + its
+    perspective crops), end to end on the tiny sets (real batches included)."""
     synth, real = sets
     model = {
         **TINY_MODEL,
         "camera_aware": camera_aware,
+        "perspective_crop": perspective,
         "keypoint_head": "heatmap",
         "heatmap_upsample": 2,
         "keypoint_pairs": pairs,
@@ -575,3 +577,9 @@ def test_init_camera_aware_from_a_fixed_camera_checkpoint():
         a = shipped(crop, torch.zeros(2, 3, 8, 8), torch.zeros(2, 4), real=True)["kp2d"]
         b = net(crop, torch.zeros(2, 3, 8, 8), torch.zeros(2, 4), real=True, camera=camera)["kp2d"]
     torch.testing.assert_close(a, b, atol=1e-6, rtol=0)
+
+
+def test_perspective_crop_needs_the_camera_aware_network():
+    cfg = load_config(None, ["model.perspective_crop=true"])
+    with pytest.raises(Bike8dError, match="model.perspective_crop: needs model.camera_aware"):
+        build_network(cfg.model, torch.zeros(11, 3))

@@ -122,11 +122,12 @@ def _read(path: str, mode: str) -> np.ndarray:
         raise Bike8dError(f"image {path}: cannot be read ({e})") from None
 
 
-def _targets(sample, W: int, H: int, crop_size: int, flip: bool, box: np.ndarray | None = None) -> dict:
+def _targets(sample, W: int, H: int, crop_size: int, flip: bool, box: np.ndarray | None = None,
+             perspective: bool = False) -> dict:
     """Everything but the pixels: box numbers, crop keypoints, camera, 3D fields (zeros on real samples).
     A flipped sample's camera is mirrored too (geometry.camera.mirror_camera: u -> W - u, R -> M R M):
     the view numbers of a camera-aware network then describe the flipped image. box: the crop's box
-    (the sample's bbox when None)."""
+    (the sample's bbox when None); perspective: the crop is P_b's (geometry.crop), through the camera."""
     box = np.asarray(sample.bbox if box is None else box, np.float64).copy()
     kp = np.asarray(sample.keypoints, np.float64).copy()  # (11, 3)
     K, C, R = (np.asarray(a, np.float64) for a in (sample.K, sample.C, sample.R))
@@ -136,7 +137,7 @@ def _targets(sample, W: int, H: int, crop_size: int, flip: bool, box: np.ndarray
         seen = kp[:, 2] > 0
         kp[seen, 0] = W - kp[seen, 0]
         kp = kp[list(FLIP_PERMUTATION)]
-    kp2d = normalise_crop(crop_points(kp[:, :2], box, crop_size), crop_size)  # (11, 2)
+    kp2d = normalise_crop(crop_points(kp[:, :2], box, crop_size, K if perspective else None), crop_size)
     kp2d[kp[:, 2] <= 0] = 0.0
     zeros3 = np.zeros((NUM_KEYPOINTS, 3), np.float32)
     item = {
@@ -164,14 +165,16 @@ def _chw(a: np.ndarray) -> torch.Tensor:
 
 
 def make_item(rgb: np.ndarray, sample, crop_size: int, image_size: int, flip: bool = False,
-              box=None) -> dict:
+              box=None, perspective: bool = False) -> dict:
     """Crop, resize and pack one (image, annotation); optional horizontal flip (swaps L/R keypoints).
-    box: the crop's box on the unflipped image (the sample's bbox when None)."""
+    box: the crop's box on the unflipped image (the sample's bbox when None); perspective: P_b's crop
+    through the (flipped) image's camera."""
     H, W = rgb.shape[:2]
     if flip:
         rgb = np.ascontiguousarray(rgb[:, ::-1])
-    item = _targets(sample, W, H, crop_size, flip, box)
-    item["crop"] = _chw(warp_crop(rgb, item["box"].double().numpy(), crop_size))  # (3, S, S)
+    item = _targets(sample, W, H, crop_size, flip, box, perspective)
+    K = item["K"].double().numpy() if perspective else None
+    item["crop"] = _chw(warp_crop(rgb, item["box"].double().numpy(), crop_size, K=K))  # (3, S, S)
     item["image"] = _chw(cv2.resize(rgb, (image_size, image_size), interpolation=cv2.INTER_AREA))  # (3, F, F)
     return item
 
@@ -192,6 +195,8 @@ class SyntheticDataset(torch.utils.data.Dataset):
     "bicycle" (bbox_bicycle, SPEC §5) or "either" (half and half), and box_noise > 0 jitters the box
     as a detector would (jitter_box); then the cache keeps a CONTEXT-times larger crop and each item's
     crop is cut from it (geometry.crop.recrop).
+    perspective: every crop is P_b's (geometry.crop: a camera-aware network's model.perspective_crop),
+    its keypoints, its re-crops from the cached context crop and its background's alike.
     clean: the probability an item is drawn as the validation sees it, every sim-to-real lever off: an
     exact box (of kind clean_box: the cyclist box, the validation's, by default; "either" keeps
     box_kind's share of bicycle boxes among the clean items too), no UV rotation, none of `looks`, a
@@ -219,8 +224,10 @@ class SyntheticDataset(torch.utils.data.Dataset):
         background_photos: float = 1.0,
         clean: float = 0.0,
         clean_box: str = "cyclist",
+        perspective: bool = False,
     ):
         check_samples(samples, root, synthetic=True)
+        self.perspective = perspective
         if not 0.0 <= clean <= 1.0:
             raise Bike8dError(f"train.clean: a probability in [0, 1], got {clean}")
         check_box_kind(box_kind)
@@ -258,9 +265,15 @@ class SyntheticDataset(torch.utils.data.Dataset):
             side = round(CONTEXT * self.crop_size)
             fg_crop = warp_crop(rgba, context_box(s.bbox), side)
         else:
-            fg_crop = warp_crop(rgba, np.asarray(s.bbox, np.float64), self.crop_size)
+            fg_crop = warp_crop(rgba, np.asarray(s.bbox, np.float64), self.crop_size, K=self._K(s))
         fg_full = cv2.resize(rgba, (self.image_size, self.image_size), interpolation=cv2.INTER_AREA)
         return fg_crop, fg_full, W, H
+
+    def _K(self, s, scale: float = 1.0) -> np.ndarray | None:
+        """The sample's intrinsics for perspective crops (of an image `scale` times its size), or None."""
+        if not self.perspective:
+            return None
+        return np.diag([scale, scale, 1.0]) @ np.asarray(s.K, np.float64)
 
     def _background(self, rng: np.random.Generator, W: int, H: int) -> np.ndarray:
         bw, bh = self._bg_size(W, H)
@@ -286,8 +299,8 @@ class SyntheticDataset(torch.utils.data.Dataset):
         box = None
         if self._context:
             box = pick_box(s, self.clean_box, rng) if clean else self._box(s, rng, W, H)
-            fg_crop = recrop(fg_crop, context_box(s.bbox), box, self.crop_size)
-        item = _targets(s, W, H, self.crop_size, flip=False, box=box)
+            fg_crop = recrop(fg_crop, context_box(s.bbox), box, self.crop_size, K=self._K(s))
+        item = _targets(s, W, H, self.crop_size, flip=False, box=box, perspective=self.perspective)
         box = item["box"].double().numpy()
         if augment and self.augment_p > 0:  # the same draw for both views
             aug_seed = int(rng.integers(2**63))
@@ -302,7 +315,7 @@ class SyntheticDataset(torch.utils.data.Dataset):
         else:
             bg = np.ascontiguousarray(self._background(rng, W, H))  # (bh, bw, 3)
         k = bg.shape[1] / W  # background pixels per image pixel
-        bg_crop = warp_crop(bg, box * k, self.crop_size)  # zeros outside the image, as the crop
+        bg_crop = warp_crop(bg, box * k, self.crop_size, K=self._K(s, k))  # zeros outside the image
         bg_full = cv2.resize(bg, (self.image_size, self.image_size), interpolation=cv2.INTER_AREA)
         if augment and self.looks.any:
             crop, image = self._looks(np.random.default_rng(int(rng.integers(2**63))), fg_crop, fg_full,
@@ -345,9 +358,10 @@ class RealDataset(torch.utils.data.Dataset):
     """Real images with 2D keypoints and boxes; horizontal flip with probability flip_p (training)."""
 
     def __init__(self, samples, root: str, crop_size: int, image_size: int, flip_p: float = 0.5,
-                 box_kind: str = "cyclist"):
+                 box_kind: str = "cyclist", perspective: bool = False):
         check_samples(samples, root, synthetic=False)
         check_box_kind(box_kind)
+        self.perspective = perspective
         self.samples, self.crop_size, self.image_size, self.flip_p = (
             list(samples),
             crop_size,
@@ -365,7 +379,8 @@ class RealDataset(torch.utils.data.Dataset):
         rng = np.random.default_rng(seed)
         flip = bool(rng.random() < self.flip_p)
         box = pick_box(s, self.box_kind, rng)
-        item = make_item(_read(s.file_name, "RGB"), s, self.crop_size, self.image_size, flip=flip, box=box)
+        item = make_item(_read(s.file_name, "RGB"), s, self.crop_size, self.image_size, flip=flip, box=box,
+                         perspective=self.perspective)
         item["index"] = torch.tensor(index)
         return item
 

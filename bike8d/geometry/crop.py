@@ -6,6 +6,14 @@ For box b = [x, y, w, h]: s = max(w, h), centre (x + w/2, y + h/2),
 
 The crop image is the same affine map of the image (zeros outside), so pixels and keypoints
 always agree. Normalised crop coordinates are 2 u' / S - 1.
+
+The perspective crop (a camera-aware network's `model.perspective_crop`, past SPEC; after Yu et al.
+2021, perspective crop layers) replaces H_b by the homography P_b = K_v R_v K^-1 of a virtual camera
+at the same centre, turned to look along the ray through the box centre (pan about the camera's y, then
+tilt about its x: mirror-symmetric, so a flipped image's crop is the flipped crop) with square pixels
+and its focal length set so that the box's wider extent fills S. A bicycle far off the optical axis is
+then seen as from a camera pointed at it, not through a stretched piece of the image plane. On the axis
+(box centre at the principal point, square pixels) P_b is H_b. Functions taking `K=` use P_b.
 """
 
 from __future__ import annotations
@@ -25,10 +33,75 @@ def _box_terms(box: torch.Tensor):
 
 
 @numpy_compatible
-def crop_points(uv: torch.Tensor, box: torch.Tensor, size: int = 512) -> torch.Tensor:
-    """H_b: image pixels (..., N, 2) -> crop pixels (..., N, 2) for boxes (..., 4) and crop size S."""
+def crop_camera(box: torch.Tensor, K: torch.Tensor, size: int = 512) -> tuple[torch.Tensor, torch.Tensor]:
+    """The virtual camera of P_b (module docstring): boxes (..., 4) and intrinsics (..., 3, 3) -> its
+    intrinsics K_v (..., 3, 3), in crop pixels, and its turn R_v (..., 3, 3) from the camera's frame.
+    Seen through (K_v, C, R_v R) a world point lands where P_b puts its image point, so the affine crop of
+    the box [0, 0, S, S] (the identity) with that camera is the perspective crop (`as_crop_camera`)."""
+    check_shape(box, (4,), "box")
+    K = K.to(box.dtype)
+    cx, cy, s = _box_terms(box)
+    one, zero = torch.ones_like(cx), torch.zeros_like(cx)
+    d = (torch.linalg.inv(K) @ torch.stack([cx, cy, one], -1)[..., None])[..., 0]  # (..., 3)
+    dx, dy = d[..., 0] / d[..., 2], d[..., 1] / d[..., 2]
+    n = torch.sqrt(1 + dx**2)
+    m = torch.sqrt(dy**2 + n**2)
+    cp, sp, ct, st = 1 / n, dx / n, n / m, dy / m  # pan, tilt: cos, sin
+    pan = torch.stack([torch.stack([cp, zero, -sp], -1), torch.stack([zero, one, zero], -1),
+                       torch.stack([sp, zero, cp], -1)], -2)  # Ry(-pan): the ray's x to 0
+    tilt = torch.stack([torch.stack([one, zero, zero], -1), torch.stack([zero, ct, -st], -1),
+                        torch.stack([zero, st, ct], -1)], -2)  # Rx(tilt): then its y to 0
+    R_v = tilt @ pan
+
+    def intrinsics(f):  # square pixels, the principal point at the crop's centre
+        return torch.stack([torch.stack([f, zero, one * size / 2], -1),
+                            torch.stack([zero, f, one * size / 2], -1),
+                            torch.stack([zero, zero, one], -1)], -2)
+
+    f0 = (K[..., 0, 0] + K[..., 1, 1]) / 2 * size / s
+    x, y, w, h = box.unbind(-1)
+    mids = torch.stack([torch.stack([x, cy], -1), torch.stack([x + w, cy], -1),
+                        torch.stack([cx, y], -1), torch.stack([cx, y + h], -1)], -2)  # (..., 4, 2)
+    e = apply_map(intrinsics(f0) @ R_v @ torch.linalg.inv(K), mids)
+    extent = torch.maximum((e[..., 1, 0] - e[..., 0, 0]).abs(), (e[..., 3, 1] - e[..., 2, 1]).abs())
+    return intrinsics(f0 * size / extent), R_v
+
+
+@numpy_compatible
+def perspective_map(box: torch.Tensor, K: torch.Tensor, size: int = 512) -> torch.Tensor:
+    """P_b = K_v R_v K^-1 (module docstring): boxes (..., 4), intrinsics (..., 3, 3) -> (..., 3, 3)
+    homographies of image pixels to crop pixels (continuous coordinates)."""
+    K_v, R_v = crop_camera(box, K, size)
+    return K_v @ R_v @ torch.linalg.inv(K.to(K_v.dtype))
+
+
+def as_crop_camera(K: torch.Tensor, R: torch.Tensor | None, box: torch.Tensor, size: int
+                   ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """(K, R, box) of a perspective crop as the (K_v, R_v R, [0, 0, S, S]) with which the affine crop
+    functions (world_to_crop, the test-time fit, L_2Dcon) give P_b's crop coordinates; torch, batched
+    (K (B, 3, 3), R (B, 3, 3) or None, box (B, 4))."""
+    K_v, R_v = crop_camera(box.to(torch.float64), K.to(torch.float64), size)
+    R_new = R_v if R is None else R_v @ R.to(torch.float64)
+    unit = box.new_tensor([0.0, 0.0, float(size), float(size)]).expand(box.shape)
+    return K_v.to(K.dtype), R_new.to(K.dtype), unit
+
+
+@numpy_compatible
+def apply_map(H: torch.Tensor, uv: torch.Tensor) -> torch.Tensor:
+    """Homographies (..., 3, 3) applied to points (..., N, 2) -> (..., N, 2)."""
+    h = torch.cat([uv, torch.ones_like(uv[..., :1])], -1) @ H.to(uv.dtype).transpose(-1, -2)
+    return h[..., :2] / h[..., 2:3]
+
+
+@numpy_compatible
+def crop_points(uv: torch.Tensor, box: torch.Tensor, size: int = 512, K: torch.Tensor | None = None
+                ) -> torch.Tensor:
+    """H_b (P_b with K): image pixels (..., N, 2) -> crop pixels (..., N, 2) for boxes (..., 4), crop
+    size S."""
     check_shape(uv, (2,), "uv")
     check_shape(box, (4,), "box")
+    if K is not None:
+        return apply_map(perspective_map(box.to(uv.dtype), K, size), uv)
     cx, cy, s = (t.to(uv.dtype)[..., None] for t in _box_terms(box))
     u = (uv[..., 0] - cx + s / 2) * size / s
     v = (uv[..., 1] - cy + s / 2) * size / s
@@ -36,9 +109,13 @@ def crop_points(uv: torch.Tensor, box: torch.Tensor, size: int = 512) -> torch.T
 
 
 @numpy_compatible
-def uncrop_points(uv_crop: torch.Tensor, box: torch.Tensor, size: int = 512) -> torch.Tensor:
-    """H_b^-1: crop pixels (..., N, 2) -> image pixels (..., N, 2)."""
+def uncrop_points(uv_crop: torch.Tensor, box: torch.Tensor, size: int = 512, K: torch.Tensor | None = None
+                  ) -> torch.Tensor:
+    """H_b^-1 (P_b^-1 with K): crop pixels (..., N, 2) -> image pixels (..., N, 2)."""
     check_shape(uv_crop, (2,), "uv_crop")
+    if K is not None:
+        P = perspective_map(box.to(uv_crop.dtype), K, size)
+        return apply_map(torch.linalg.inv(P), uv_crop)
     cx, cy, s = (t.to(uv_crop.dtype)[..., None] for t in _box_terms(box))
     u = uv_crop[..., 0] * s / size + cx - s / 2
     v = uv_crop[..., 1] * s / size + cy - s / 2
@@ -67,15 +144,34 @@ def warp_affine(image: np.ndarray, A: np.ndarray, size: int,
                           borderMode=cv2.BORDER_CONSTANT, borderValue=0)
 
 
-def warp_crop(image: np.ndarray, box, size: int = 512, interpolation: int = cv2.INTER_LINEAR) -> np.ndarray:
-    """The crop image I_b: (H, W, C) or (H, W) -> (size, size, ...), zeros outside the image (exactly H_b)."""
+def warp_perspective(image: np.ndarray, P: np.ndarray, size: int,
+                     interpolation: int = cv2.INTER_LINEAR) -> np.ndarray:
+    """image warped by the 3 x 3 homography P of continuous pixel coordinates into (size, size, ...),
+    zeros outside (the half-pixel conjugation of warp_affine)."""
+    shift = np.array([[1.0, 0.0, 0.5], [0.0, 1.0, 0.5], [0.0, 0.0, 1.0]])
+    P_idx = np.linalg.inv(shift) @ np.asarray(P, np.float64) @ shift
+    return cv2.warpPerspective(image, P_idx, (size, size), flags=interpolation,
+                               borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+
+
+def warp_crop(image: np.ndarray, box, size: int = 512, interpolation: int = cv2.INTER_LINEAR,
+              K=None) -> np.ndarray:
+    """The crop image I_b: (H, W, C) or (H, W) -> (size, size, ...), zeros outside the image (exactly H_b;
+    P_b with K)."""
+    if K is not None:
+        return warp_perspective(image, perspective_map(np.asarray(box, np.float64), K, size), size,
+                                interpolation)
     return warp_affine(image, crop_matrix(box, size), size, interpolation)
 
 
-def recrop(crop: np.ndarray, crop_box, box, size: int) -> np.ndarray:
+def recrop(crop: np.ndarray, crop_box, box, size: int, K=None) -> np.ndarray:
     """The crop of `box` (size x size) cut from an existing crop of the larger `crop_box` (of any side):
-    the affine H_box o H_crop_box^-1, so a cached context crop serves boxes that move about in it."""
+    the affine H_box o H_crop_box^-1 (P_box o H_crop_box^-1 with K), so a cached context crop serves boxes
+    that move about in it."""
     src = np.vstack([crop_matrix(crop_box, crop.shape[0]), [0.0, 0.0, 1.0]])
+    if K is not None:
+        dst = perspective_map(np.asarray(box, np.float64), K, size)
+        return warp_perspective(crop, dst @ np.linalg.inv(src), size)
     dst = np.vstack([crop_matrix(box, size), [0.0, 0.0, 1.0]])
     return warp_affine(crop, (dst @ np.linalg.inv(src))[:2], size)
 
@@ -93,11 +189,11 @@ def denormalise_crop(x: torch.Tensor, size: int = 512) -> torch.Tensor:
 
 
 def world_to_crop(X: torch.Tensor, K: torch.Tensor, C: torch.Tensor, box: torch.Tensor, size: int = 512,
-                  R: torch.Tensor | None = None):
-    """World points (..., N, 3) -> H_b(Proj(X)) in normalised crop coordinates (..., N, 2); torch,
-    differentiable, batch dims broadcast (K (..., 3, 3), C (..., 3), box (..., 4), R (..., 3, 3) or None
-    for the identity). Normalised coordinates do not depend on `size`."""
-    return normalise_crop(crop_points(project(X, K, C, R), box, size), size)
+                  R: torch.Tensor | None = None, perspective: bool = False):
+    """World points (..., N, 3) -> H_b(Proj(X)) (P_b with `perspective`) in normalised crop coordinates
+    (..., N, 2); torch, differentiable, batch dims broadcast (K (..., 3, 3), C (..., 3), box (..., 4),
+    R (..., 3, 3) or None for the identity). Normalised coordinates do not depend on `size`."""
+    return normalise_crop(crop_points(project(X, K, C, R), box, size, K if perspective else None), size)
 
 
 def cell_centres(n: int, dtype=None, device=None) -> torch.Tensor:

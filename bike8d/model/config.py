@@ -157,3 +157,5 @@ class NetworkConfig:
     box_info_gain: float = 16.0  # box numbers x this before the concat: as loud as the 1024 BN'd latents
     camera_aware: bool = False  # view numbers, allocentric yaw and a camera-relative translation from the
     # per-sample camera {K, C, R} (geometry.viewing); False: the paper's fixed-camera network
+    perspective_crop: bool = False  # camera-aware only: I_b through P_b, a virtual camera turned to the
+    # box centre (geometry.crop), instead of the affine H_b; keypoints, the fit and L_2Dcon alike

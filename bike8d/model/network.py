@@ -42,6 +42,7 @@ from torch import nn
 
 from bike8d.errors import Bike8dError
 from bike8d.geometry.camera import retarget_translation
+from bike8d.geometry.crop import as_crop_camera
 from bike8d.geometry.viewing import VIEW_INFO_DIM, decode_translation, ray_yaw, view_info
 from bike8d.kinematics.fit import (
     ARTICULATIONS,
@@ -268,14 +269,16 @@ class Bike8dNet(nn.Module):
         them. Returns (the forward's output as it is, for the losses; the fitted answer)."""
         out = self(crop, image, box_info, camera=camera)
         seen = flip_forward(self, crop, image, box_info, camera, out) if flip else out
-        K = camera["K"]
+        K, R = camera["K"], camera["R"]
         if fit_K is not None:
             seen, K = self.recamera(seen, camera["K"], fit_K, camera["C"]), fit_K
         if self.cfg.fit_depth not in ("network", "keypoints"):
             raise Bike8dError(f"model.fit_depth: {self.cfg.fit_depth!r}; expected network or keypoints")
+        if self.cfg.perspective_crop:  # the fit projects onto the crops through their virtual camera
+            K, R, box = as_crop_camera(K, R, box, self.cfg.crop_size)
         if self.cfg.fit_depth == "keypoints":
-            seen = self.redepth(seen, K, camera["C"], box, camera["R"])
-        return out, self.fit(seen, K, camera["C"], box, camera["R"])
+            seen = self.redepth(seen, K, camera["C"], box, R)
+        return out, self.fit(seen, K, camera["C"], box, R)
 
     def redepth(self, out: dict, K, C, box, R=None) -> dict:
         """The forward's answer with its depth re-read from Dec_2DK's keypoints (model.fit_depth keypoints:
@@ -389,6 +392,9 @@ def build_network(cfg: NetworkConfig, kappa_mu: torch.Tensor | None = None) -> B
         raise Bike8dError(
             f"model.keypoint_head: unknown head {cfg.keypoint_head!r}; known: {', '.join(KEYPOINT_HEADS)}"
         )
+    if cfg.perspective_crop and not cfg.camera_aware:
+        raise Bike8dError("model.perspective_crop: needs model.camera_aware true (the crop's virtual camera "
+                          "is turned from the image's own)")
     if cfg.keypoint_pairs not in KEYPOINT_PAIRS:
         raise Bike8dError(
             f"model.keypoint_pairs: unknown naming {cfg.keypoint_pairs!r}; known: {', '.join(KEYPOINT_PAIRS)}"

@@ -263,3 +263,32 @@ def test_appearance_option(tmp_path):
         SynthConfig(out="x", num=1, appearance="random", random_appearance_fraction=1.5).validate()
     with pytest.raises(Bike8dError, match="needs --appearance random"):
         SynthConfig(out="x", num=1, random_appearance_fraction=0.5).validate()
+
+
+@pytest.mark.parametrize("context", [False, True])
+def test_perspective_crops_keep_the_keypoints_on_the_foreground(random_cameras, context):
+    """SyntheticDataset(perspective=True) on random cameras: every visible part keypoint of an item lies on
+    the crop's foreground (alpha of the crop cut the same way: directly, or from the cached context crop
+    when boxes are jittered), and its target is crop_points through the sample's own camera."""
+    from bike8d.data.loader import SyntheticDataset
+    from bike8d.geometry.crop import crop_points, denormalise_crop
+
+    ds = load_dataset(random_cameras, require_3d=True)
+    kw = dict(box_noise=0.5) if context else {}
+    data = SyntheticDataset(ds.samples, random_cameras, 96, 32, augment=context, augment_p=0.0, cache=True,
+                            perspective=True, **kw)
+    for i, s in enumerate(ds.samples):
+        item = data[(i, i)]
+        box = item["box"].double().numpy()
+        kp = denormalise_crop(item["kp2d"].double().numpy(), 96)
+        np.testing.assert_allclose(kp[s.keypoints[:, 2] > 0],
+                                   crop_points(s.keypoints[:, :2], box, 96, K=s.K)[s.keypoints[:, 2] > 0],
+                                   atol=1e-3)
+        alpha = data._cache[i][0][..., 3] if not context else None
+        if alpha is None:
+            continue
+        on_parts = (s.keypoints[:, 2] == 2) & (np.arange(11) != GROUND)
+        for u, v in kp[on_parts]:
+            if 0 <= u < 96 and 0 <= v < 96:  # the parts inside the crop
+                near = alpha[max(int(v) - 1, 0):int(v) + 2, max(int(u) - 1, 0):int(u) + 2]
+                assert near.max() > 0, (i, u, v)

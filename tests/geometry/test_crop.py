@@ -88,3 +88,125 @@ def test_mirror_box_holds_the_mirrored_corners_and_keeps_its_input():
     assert box[0, 0] == 30.0  # the input is not changed
     t = torch.tensor(box)
     np.testing.assert_allclose(mirror_box(mirror_box(t, torch.tensor([640.0, 640.0])), 640).numpy(), box)
+
+
+# The perspective crop (model.perspective_crop): P_b, the homography of a virtual camera turned to the box.
+WIDE_K = np.array([[400.0, 0.0, 480.0], [0.0, 400.0, 270.0], [0.0, 0.0, 1.0]])  # 960 x 540, 100° across
+
+
+def _rot(axis: str, deg: float) -> np.ndarray:
+    from bike8d.geometry import axis_angle_matrix
+
+    return np.asarray(axis_angle_matrix(np.array({"x": [1.0, 0, 0], "y": [0, 1.0, 0]}[axis]), np.array(deg)))
+
+
+def test_perspective_crop_on_the_axis_is_the_affine_crop():
+    from bike8d.geometry.crop import perspective_map
+
+    for box in ([430.0, 240.0, 100.0, 60.0], [455.0, 200.0, 50.0, 140.0]):  # centred on the principal point
+        A = np.vstack([crop_matrix(box, 192), [0.0, 0.0, 1.0]])
+        np.testing.assert_allclose(perspective_map(np.array(box), WIDE_K, 192), A, atol=1e-9)
+
+
+def test_perspective_crop_is_a_camera_looking_at_the_box_centre():
+    """P_b = K_v R_v K^-1: the box centre goes to the crop's centre, R_v is a rotation turning the ray
+    through the box centre onto the optical axis with no roll (the camera's x axis stays horizontal:
+    R_v's (0, 1) entry is 0), the wider extent fills S, and crop_points / uncrop_points invert."""
+    from bike8d.geometry.crop import crop_camera, perspective_map
+
+    box = np.array([800.0, 60.0, 120.0, 90.0])  # 45° right of the axis and up
+    K_v, R_v = crop_camera(box, WIDE_K, 192)
+    np.testing.assert_allclose(R_v @ R_v.T, np.eye(3), atol=1e-12)
+    assert np.linalg.det(R_v) > 0 and abs(R_v[0, 1]) < 1e-12  # its x axis has no vertical part: no roll
+    centre = np.array([box[0] + box[2] / 2, box[1] + box[3] / 2, 1.0])
+    ray = np.linalg.inv(WIDE_K) @ centre
+    np.testing.assert_allclose(R_v @ ray / np.linalg.norm(ray), [0.0, 0.0, 1.0], atol=1e-12)
+    np.testing.assert_allclose(K_v[[0, 1], [2, 2]], [96.0, 96.0])
+    assert K_v[0, 0] == K_v[1, 1] and K_v[0, 1] == 0
+    np.testing.assert_allclose(crop_points(centre[None, :2], box, 192, K=WIDE_K), [[96.0, 96.0]], atol=1e-9)
+    mids = np.array([[box[0], centre[1]], [box[0] + box[2], centre[1]]])
+    m = crop_points(mids, box, 192, K=WIDE_K)
+    assert np.isclose(abs(m[1, 0] - m[0, 0]), 192.0)  # the box is wider than tall
+    uv = np.random.default_rng(0).uniform([700, 0], [960, 200], (20, 2))
+    np.testing.assert_allclose(uncrop_points(crop_points(uv, box, 192, K=WIDE_K), box, 192, K=WIDE_K), uv,
+                               atol=1e-9)
+    P = perspective_map(box, WIDE_K, 192)
+    np.testing.assert_allclose(P / P[2, 2], (K_v @ R_v @ np.linalg.inv(WIDE_K)) / P[2, 2], atol=1e-12)
+
+
+def test_an_object_off_the_axis_looks_in_its_perspective_crop_as_on_the_axis():
+    """The same bicycle-sized rectangle seen by a camera turned 40° away from it (and 15° down) and by
+    one pointed at it: its corners land within 5 % of the crop of where the second camera's crop puts them
+    in the perspective crop of the first (not exactly: the box is the image's, whose centre is not the
+    rectangle's), and more than four times farther off in the first's affine crop."""
+    from bike8d.geometry import project
+
+    X = np.array([[-0.8, -0.5, 0.0], [0.8, -0.5, 0.0], [0.8, 0.5, 0.0], [-0.8, 0.5, 0.0]]) + [0, 0, 10.0]
+    C = np.zeros(3)
+
+    def seen(R):
+        uv = np.asarray(project(X, WIDE_K, C, R))
+        lo, hi = uv.min(0), uv.max(0)
+        return uv, np.array([*lo, *(hi - lo)])
+
+    on, box_on = seen(np.eye(3))
+    off, box_off = seen(_rot("y", 40.0) @ _rot("x", -15.0))  # the square 40° to the side, 15° up
+    ref = crop_points(on, box_on, 192)
+    persp = np.abs(crop_points(off, box_off, 192, K=WIDE_K) - ref).max()
+    affine = np.abs(crop_points(off, box_off, 192) - ref).max()
+    assert persp < 0.05 * 192 and affine > 4 * persp, (persp, affine)
+
+
+def test_perspective_crop_pixels_follow_its_points():
+    """A bright pixel off the axis lands in the warped perspective crop where crop_points(K=) puts it."""
+    img = np.zeros((540, 960), np.float32)
+    img[100, 850] = 1.0
+    box = [800.0, 60.0, 120.0, 90.0]
+    crop = warp_crop(img, box, 192, K=WIDE_K)
+    ys, xs = np.nonzero(crop > 0.05 * crop.max())
+    w = crop[ys, xs]
+    centre = np.array([(w * (xs + 0.5)).sum() / w.sum(), (w * (ys + 0.5)).sum() / w.sum()])
+    want = crop_points(np.array([[850.5, 100.5]]), np.array(box), 192, K=WIDE_K)[0]
+    np.testing.assert_allclose(centre, want, atol=0.7)
+
+
+def test_perspective_crop_of_the_mirrored_image_is_the_mirrored_crop():
+    """Pan then tilt is mirror-symmetric: the flipped image's crop (mirrored box and camera) is the crop
+    flipped, so flipped training items and the flip test stay exact."""
+    from bike8d.geometry.camera import mirror_camera
+
+    rng = np.random.default_rng(1)
+    img = cv2.resize(rng.integers(0, 255, (27, 48, 3), dtype=np.uint8), (960, 540),
+                     interpolation=cv2.INTER_LINEAR)
+    box = np.array([760.0, 80.0, 150.0, 110.0])
+    K_m, _, _ = mirror_camera(WIDE_K, np.zeros(3), np.eye(3), 960)
+    a = warp_crop(img, box, 96, K=WIDE_K).astype(float)
+    b = warp_crop(np.ascontiguousarray(img[:, ::-1]), mirror_box(box, 960), 96, K=K_m)[:, ::-1].astype(float)
+    assert np.abs(a - b)[2:-2, 2:-2].mean() < 1.0
+    uv = np.array([[800.0, 120.0], [900.0, 170.0]])
+    p = crop_points(uv, box, 96, K=WIDE_K)
+    q = crop_points(np.c_[960 - uv[:, 0], uv[:, 1]], mirror_box(box, 960), 96, K=K_m)
+    np.testing.assert_allclose(np.c_[96 - q[:, 0], q[:, 1]], p, atol=1e-9)
+
+
+def test_world_to_crop_through_the_crop_camera_is_the_perspective_crop():
+    """as_crop_camera: (K_v, R_v R, [0, 0, S, S]) through the affine crop functions gives P_b's crop
+    coordinates, batched, for a pitched camera; and recrop from a context crop matches the direct one."""
+    from bike8d.geometry.crop import as_crop_camera, recrop, world_to_crop
+
+    g = torch.Generator().manual_seed(0)
+    K = torch.tensor(WIDE_K).expand(3, 3, 3)
+    R = torch.tensor(_rot("x", 12.0)).expand(3, 3, 3)
+    C = torch.tensor([0.0, -1.6, -8.0]).expand(3, 3)
+    X = torch.randn(3, 11, 3, generator=g, dtype=torch.float64) + torch.tensor([2.0, 0.0, 4.0])
+    box = torch.tensor([[700.0, 300.0, 200.0, 150.0], [50.0, 350.0, 120.0, 90.0], [430.0, 230.0, 90.0, 90.0]],
+                       dtype=torch.float64)
+    direct = world_to_crop(X, K, C, box, 192, R, perspective=True)
+    Kv, Rv, unit = as_crop_camera(K, R, box, 192)
+    torch.testing.assert_close(world_to_crop(X, Kv, C, unit, 192, Rv), direct, atol=1e-9, rtol=0)
+    rng = np.random.default_rng(2)
+    img = cv2.resize(rng.integers(0, 255, (27, 48, 3), dtype=np.uint8), (960, 540),
+                     interpolation=cv2.INTER_LINEAR)
+    b, ctx = np.array([760.0, 80.0, 150.0, 110.0]), np.array([715.0, 15.0, 240.0, 240.0])
+    again = recrop(warp_crop(img, ctx, 154), ctx, b, 96, K=WIDE_K).astype(float)
+    assert np.abs(warp_crop(img, b, 96, K=WIDE_K).astype(float) - again)[4:-4, 4:-4].mean() < 2.5
