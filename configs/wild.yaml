@@ -15,6 +15,7 @@
 #   bike8d synth --out MIX41 --camera random --random-camera-fraction 0.6 --rider-fraction 0.4 --num 10000 --seed 41
 #   OMP_NUM_THREADS=2 bike8d train --config configs/wild.yaml --data MIX41 --out runs/wildC \
 #       --set train.init=CPU_MODEL --set train.epochs=6 --set train.lr=5e-4 --set train.warmup_steps=200
+# (add --set model.perspective_crop=true for perspective crops: docs/results.md, "Perspective crops")
 model:
   encoder: conv
   crop_size: 192             # I_b side, px (paper 512)
@@ -41,6 +42,7 @@ model:
   fit_articulation: [theta_p]  # at inference: the crank angle that best explains the keypoints
   fit_pose: true               # then all 8 parameters: MAP of keypoints and the network's pose
   camera_aware: true         # any camera: view numbers, allocentric yaw, camera-relative translation
+  perspective_crop: false    # true: I_b through a virtual camera turned to the box (docs/results.md)
 loss:                        # the paper's weights
   beta_R: 1.0
   beta_T: 1.0
