@@ -111,13 +111,16 @@ def _R(batch, dtype):
 
 def loss_T(out, batch) -> torch.Tensor:
     """Translation: domain-normalised T; for a camera-aware head its own code (geometry.viewing: the
-    ground keypoint's place in the box, focal-normalised log depth), the targets clipped to its range."""
+    ground keypoint's place in the box, focal-normalised log depth) in the camera and box the network
+    decoded it with (out["t_frame"]: the image's, or the perspective crop's), the targets clipped to its
+    range."""
     gt = batch["pose"].to(out["pose_norm"].dtype)
     sl = slice(T_X, T_Z + 1)
     if "t_code" in out:
         dt = torch.float64
-        target = encode_translation(batch["pose"][:, sl].to(dt), batch["K"].to(dt), batch["C"].to(dt),
-                                    batch["R"].to(dt), batch["box"].to(dt)).clamp(-0.99, 0.99)
+        frame = out.get("t_frame") or batch
+        target = encode_translation(batch["pose"][:, sl].to(dt), frame["K"].to(dt), batch["C"].to(dt),
+                                    frame["R"].to(dt), frame["box"].to(dt)).clamp(-0.99, 0.99)
         return ((out["t_code"] - target.to(out["t_code"].dtype)) ** 2).mean()
     return ((out["pose_norm"][:, sl] - _norm(gt, sl)) ** 2).mean()
 

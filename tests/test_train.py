@@ -355,15 +355,17 @@ def test_ddp_two_processes(sets, tmp_path):
 
 
 @pytest.mark.parametrize("pairs, camera_aware, perspective", [
-    ("depth", False, False), ("axial", False, False), ("axial", True, False), ("axial", True, True)])
+    ("depth", False, 0), ("axial", False, 0), ("axial", True, 0), ("axial", True, 1), ("axial", True, 2)])
 def test_past_the_paper_options_train_evaluate_and_predict(sets, tmp_path, pairs, camera_aware, perspective):
     """Heatmap head + heat/near terms + pair naming + test-time fit (+ the camera-aware mode, + its
-    perspective crops), end to end on the tiny sets (real batches included)."""
+    perspective crops (1), + the translation read in the crop's camera (2)), end to end on the tiny sets
+    (real batches included)."""
     synth, real = sets
     model = {
         **TINY_MODEL,
         "camera_aware": camera_aware,
-        "perspective_crop": perspective,
+        "perspective_crop": perspective > 0,
+        "perspective_translation": perspective > 1,
         "keypoint_head": "heatmap",
         "heatmap_upsample": 2,
         "keypoint_pairs": pairs,
@@ -582,4 +584,7 @@ def test_init_camera_aware_from_a_fixed_camera_checkpoint():
 def test_perspective_crop_needs_the_camera_aware_network():
     cfg = load_config(None, ["model.perspective_crop=true"])
     with pytest.raises(Bike8dError, match="model.perspective_crop: needs model.camera_aware"):
+        build_network(cfg.model, torch.zeros(11, 3))
+    cfg = load_config(None, ["model.camera_aware=true", "model.perspective_translation=true"])
+    with pytest.raises(Bike8dError, match="model.perspective_translation: needs model.perspective_crop"):
         build_network(cfg.model, torch.zeros(11, 3))

@@ -159,3 +159,5 @@ class NetworkConfig:
     # per-sample camera {K, C, R} (geometry.viewing); False: the paper's fixed-camera network
     perspective_crop: bool = False  # camera-aware only: I_b through P_b, a virtual camera turned to the
     # box centre (geometry.crop), instead of the affine H_b; keypoints, the fit and L_2Dcon alike
+    perspective_translation: bool = False  # with perspective_crop: Dec_T's code (the ground keypoint's
+    # place and log q) read in the crop's own camera (K_v, C, R_v R; the box [0, 0, S, S]), not the image's

@@ -226,10 +226,14 @@ class Bike8dNet(nn.Module):
         if self.cfg.camera_aware:  # allocentric yaw -> the world's; translation code -> world T
             psi = ray_yaw(camera["box"], camera["K"], camera["R"]).to(r.dtype)  # (B,) degrees
             r = torch.cat([r[:, :1], _turn(r[:, 1:3], psi), r[:, 3:]], 1)
-            T = decode_translation(t_out.double(), camera["K"], camera["C"], camera["R"], camera["box"])
+            frame = {k: camera[k] for k in ("K", "R", "box")}
+            if self.cfg.perspective_translation:  # the code is the crop camera's (model.perspective_*)
+                frame = dict(zip(("K", "R", "box"), as_crop_camera(frame["K"], frame["R"], frame["box"],
+                                                                   self.cfg.crop_size)))
+            T = decode_translation(t_out.double(), frame["K"], camera["C"], frame["R"], frame["box"])
             sl = slice(T_X, T_Z + 1)
             t_norm = ((T - T.new_tensor(DOMAIN_CENTRE[sl])) / T.new_tensor(DOMAIN_HALF[sl])).to(t_out.dtype)
-            out["t_code"] = t_out
+            out["t_code"], out["t_frame"] = t_out, frame
         else:
             t_norm = t_out
         vy, vp = _unit(r[:, 1:3]), _unit(ps[:, 0:2])
@@ -395,6 +399,8 @@ def build_network(cfg: NetworkConfig, kappa_mu: torch.Tensor | None = None) -> B
     if cfg.perspective_crop and not cfg.camera_aware:
         raise Bike8dError("model.perspective_crop: needs model.camera_aware true (the crop's virtual camera "
                           "is turned from the image's own)")
+    if cfg.perspective_translation and not cfg.perspective_crop:
+        raise Bike8dError("model.perspective_translation: needs model.perspective_crop true")
     if cfg.keypoint_pairs not in KEYPOINT_PAIRS:
         raise Bike8dError(
             f"model.keypoint_pairs: unknown naming {cfg.keypoint_pairs!r}; known: {', '.join(KEYPOINT_PAIRS)}"

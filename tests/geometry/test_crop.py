@@ -210,3 +210,24 @@ def test_world_to_crop_through_the_crop_camera_is_the_perspective_crop():
     b, ctx = np.array([760.0, 80.0, 150.0, 110.0]), np.array([715.0, 15.0, 240.0, 240.0])
     again = recrop(warp_crop(img, ctx, 154), ctx, b, 96, K=WIDE_K).astype(float)
     assert np.abs(warp_crop(img, b, 96, K=WIDE_K).astype(float) - again)[4:-4, 4:-4].mean() < 2.5
+
+
+def test_the_translation_code_in_the_crop_camera():
+    """geometry.viewing's code through the crop's camera (model.perspective_translation): decode inverts
+    encode, and its (du, dv) place the ground point where the perspective crop puts it, in crop sides
+    from the crop's centre."""
+    from bike8d.geometry.crop import as_crop_camera
+    from bike8d.geometry.viewing import UV_RANGE, decode_translation, encode_translation
+
+    K = torch.tensor(WIDE_K).expand(2, 3, 3)
+    R = torch.tensor(_rot("x", 10.0)).expand(2, 3, 3)
+    C = torch.tensor([0.0, -1.2, -6.0]).expand(2, 3)
+    T = torch.tensor([[4.0, 0.0, 3.0], [-3.0, 0.0, 8.0]], dtype=torch.float64)
+    box = torch.tensor([[750.0, 250.0, 160.0, 120.0], [120.0, 260.0, 90.0, 70.0]], dtype=torch.float64)
+    Kv, Rv, unit = as_crop_camera(K, R, box, 192)
+    code = encode_translation(T, Kv, C, Rv, unit)
+    torch.testing.assert_close(decode_translation(code, Kv, C, Rv, unit), T, atol=1e-9, rtol=0)
+    from bike8d.geometry import project
+
+    uv = crop_points(project(T[:, None], K, C, R), box, 192, K=K)[:, 0]
+    torch.testing.assert_close(code[:, :2] * UV_RANGE, (uv - 96.0) / 192, atol=1e-9, rtol=0)
