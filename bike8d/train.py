@@ -299,6 +299,7 @@ CAMERA_KEY = "camera_aware"
 RETOLD = ("dec_t.2.weight", "dec_t.2.bias")  # Dec_T's output layer: its numbers mean another thing when
 # camera_aware changes (domain-normalised T against the ground keypoint's place and depth code)
 BOX_READERS = ("l_k.net.0.weight", "l_t.net.0.weight")  # the layers reading latent ++ box numbers
+PERSPECTIVE_KEYS = ("perspective_crop", "perspective_translation")  # the same weights, other crops
 
 
 def init_weights(net: Bike8dNet, mc: NetworkConfig, path: str) -> None:
@@ -315,7 +316,7 @@ def init_weights(net: Bike8dNet, mc: NetworkConfig, path: str) -> None:
     tensors, meta = read_checkpoint(default_weights() if path == "default" else path)
     saved = config_from_dict(meta["config"], f"train.init {path}").model
     diff = network_differences(to_dict(mc), to_dict(saved))  # the test-time fit may differ
-    if [k for k in diff if k not in (*ENCODER_KEYS, CAMERA_KEY, "perspective_crop")]:
+    if [k for k in diff if k not in (*ENCODER_KEYS, CAMERA_KEY, *PERSPECTIVE_KEYS)]:
         raise Bike8dError(f"train.init {path}: its model config differs in {', '.join(diff)}")
     if not diff:
         load_weights(net, tensors, meta["path"])
