@@ -15,7 +15,9 @@
 #   bike8d synth --out MIX41 --camera random --random-camera-fraction 0.6 --rider-fraction 0.4 --num 10000 --seed 41
 #   OMP_NUM_THREADS=2 bike8d train --config configs/wild.yaml --data MIX41 --out runs/wildC \
 #       --set train.init=CPU_MODEL --set train.epochs=6 --set train.lr=5e-4 --set train.warmup_steps=200
-# (add --set model.perspective_crop=true for perspective crops: docs/results.md, "Perspective crops")
+# Stages 1-4 and recipe C were measured with the affine crop: add --set model.perspective_crop=false
+# --set model.perspective_translation=false to reproduce them; this file's default is recipe C's with
+# perspective crops, the model measured last (docs/results.md, "Perspective crops").
 model:
   encoder: conv
   crop_size: 192             # I_b side, px (paper 512)
@@ -42,7 +44,8 @@ model:
   fit_articulation: [theta_p]  # at inference: the crank angle that best explains the keypoints
   fit_pose: true               # then all 8 parameters: MAP of keypoints and the network's pose
   camera_aware: true         # any camera: view numbers, allocentric yaw, camera-relative translation
-  perspective_crop: false    # true: I_b through a virtual camera turned to the box (docs/results.md)
+  perspective_crop: true     # I_b through a virtual camera turned to the box (docs/results.md, "Perspective crops")
+  perspective_translation: true  # Dec_T's code in that camera
 loss:                        # the paper's weights
   beta_R: 1.0
   beta_T: 1.0
