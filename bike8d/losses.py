@@ -118,7 +118,7 @@ def loss_T(out, batch) -> torch.Tensor:
     sl = slice(T_X, T_Z + 1)
     if "t_code" in out:
         dt = torch.float64
-        frame = out.get("t_frame") or batch
+        frame = out["t_frame"]
         target = encode_translation(batch["pose"][:, sl].to(dt), frame["K"].to(dt), batch["C"].to(dt),
                                     frame["R"].to(dt), frame["box"].to(dt)).clamp(-0.99, 0.99)
         return ((out["t_code"] - target.to(out["t_code"].dtype)) ** 2).mean()

@@ -42,7 +42,8 @@ def crop_camera(box: torch.Tensor, K: torch.Tensor, size: int = 512) -> tuple[to
     K = K.to(box.dtype)
     cx, cy, s = _box_terms(box)
     one, zero = torch.ones_like(cx), torch.zeros_like(cx)
-    d = (torch.linalg.inv(K) @ torch.stack([cx, cy, one], -1)[..., None])[..., 0]  # (..., 3)
+    K_inv = torch.linalg.inv(K)
+    d = (K_inv @ torch.stack([cx, cy, one], -1)[..., None])[..., 0]  # (..., 3)
     dx, dy = d[..., 0] / d[..., 2], d[..., 1] / d[..., 2]
     n = torch.sqrt(1 + dx**2)
     m = torch.sqrt(dy**2 + n**2)
@@ -62,7 +63,7 @@ def crop_camera(box: torch.Tensor, K: torch.Tensor, size: int = 512) -> tuple[to
     x, y, w, h = box.unbind(-1)
     mids = torch.stack([torch.stack([x, cy], -1), torch.stack([x + w, cy], -1),
                         torch.stack([cx, y], -1), torch.stack([cx, y + h], -1)], -2)  # (..., 4, 2)
-    e = apply_map(intrinsics(f0) @ R_v @ torch.linalg.inv(K), mids)
+    e = apply_map(intrinsics(f0) @ R_v @ K_inv, mids)
     extent = torch.maximum((e[..., 1, 0] - e[..., 0, 0]).abs(), (e[..., 3, 1] - e[..., 2, 1]).abs())
     return intrinsics(f0 * size / extent), R_v
 
