@@ -192,7 +192,8 @@ def evaluate_from_cli(args) -> None:
     ray = m.get("translation_ray") or {}
     if ray.get("range_m") is not None:
         print(f"translation along the viewing ray (range) {ray['range_m']:.3g} m "
-              f"({100 * ray['range_rel']:.2f} % of the distance), across it {ray['cross_range_m']:.3g} m")
+              f"({100 * ray['range_rel']:.2f} % of the distance; signed mean "
+              f"{100 * ray['range_bias_rel']:+.2f} %, > 0 too far), across it {ray['cross_range_m']:.3g} m")
     print(f"wrote {Path(args.out) / 'predictions.json'} and {Path(args.out) / 'metrics.json'}")
 
 

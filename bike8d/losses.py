@@ -59,6 +59,7 @@ class LossConfig:
     beta_3D: float = 0.5  # 3D keypoint residuals
     beta_2DK: float = 1.0  # 2D keypoints on I_b
     beta_2Dcon: float = 1.0  # consistency of Dec_2DK with the projected 3D keypoints
+    con_to_pose: bool = True  # L_2Dcon also moves the pose and shape towards Dec_2DK; false: only Dec_2DK
     beta_aux: float = 0.2  # auxiliary 2D box centre
     beta_heat: float = 0.0  # heatmap shape (keypoint_head: heatmap), not in the paper: 0 = off
     heat_sigma: float = 1.0  # its target Gaussian's sigma, in heatmap cells
@@ -197,10 +198,15 @@ def _on_crop(X: torch.Tensor, batch, perspective: bool) -> torch.Tensor:
                          R=_R(batch, X.dtype), perspective=perspective)
 
 
-def loss_2Dcon(out, batch, pairs: str = "named", perspective: bool = False) -> torch.Tensor:
+def loss_2Dcon(out, batch, pairs: str = "named", perspective: bool = False,
+               to_pose: bool = True) -> torch.Tensor:
     """Dec_2DK against the projected 3D keypoints; under "depth" naming the projected pairs are ordered
-    by the predicted 3D keypoints' depth (the visibility labels travel with the keypoints)."""
-    X = out["keypoints_3d"]
+    by the predicted 3D keypoints' depth (the visibility labels travel with the keypoints).
+    to_pose: the gradient reaches the 3D keypoints too (the pose, shape and translation heads), so both
+    sides move towards each other; false: the projection is a fixed target and only Dec_2DK follows it.
+    A regressed keypoint set drawn towards its centroid (as L2 regression under doubt is) then no longer
+    pulls the depth out: docs/results.md, "A depth bias"."""
+    X = out["keypoints_3d"] if to_pose else out["keypoints_3d"].detach()
     projected = _on_crop(X, batch, perspective)
     target, vis, sym = _pair_targets(projected, batch["vis"], out["keypoints_3d"], batch, pairs, False)
     return _masked_l2(out["kp2d"], target, vis, sym)
@@ -343,7 +349,7 @@ def compute_losses(
         elif name == "2DK":
             terms[name] = loss_2DK(out, batch, pairs, real)
         elif name == "2Dcon":
-            terms[name] = loss_2Dcon(out, batch, pairs, perspective)
+            terms[name] = loss_2Dcon(out, batch, pairs, perspective, cfg.con_to_pose)
         elif name == "aux":
             terms[name] = loss_aux(out, batch)
         elif name == "heat":

@@ -307,3 +307,24 @@ def test_axial_pair_terms(batch):
     perm = [1, 0, 2, 3, 4, 6, 5, 7, 8, 9, 10]  # the head put the points the other way round: labels follow
     flipped = dict(out, kp2d=out["kp2d"][:, perm], pair_near=-out["pair_near"])
     assert float(loss_near(flipped, batch, 0.0)) < 1e-6
+
+
+@pytest.mark.parametrize("to_pose", [True, False])
+def test_consistency_reaches_the_pose_only_when_asked(batch, to_pose):
+    """loss.con_to_pose: the same L_2Dcon value; its gradient reaches the translation only when true,
+    and Dec_2DK's keypoints either way."""
+    _, kmu = truth(batch)
+    pose = batch["pose"].clone()
+    pose[:, T_Z] += 0.5  # the projection off the labels
+    pose.requires_grad_(True)
+    kp2d = batch["kp2d"].clone().requires_grad_(True)
+    out = outputs_from(pose, batch["canonical"], kp2d, batch["box_info"][:, :2], kmu)
+    cfg = LossConfig(con_to_pose=to_pose)
+    con = compute_losses(out, batch, cfg, kmu, DELTA_SCALE)["2Dcon"]
+    plain = outputs_from(pose.detach(), batch["canonical"], batch["kp2d"], batch["box_info"][:, :2], kmu)
+    reference = compute_losses(plain, batch, LossConfig(), kmu, DELTA_SCALE)
+    assert float(con) == pytest.approx(float(reference["2Dcon"]))
+    g_pose, g_kp = torch.autograd.grad(con, [pose, kp2d], allow_unused=True)
+    assert float(g_kp.abs().sum()) > 1e-6
+    pulled = 0.0 if g_pose is None else float(g_pose[:, T_Z].abs().sum())
+    assert (pulled > 1e-6) == to_pose

@@ -48,8 +48,9 @@ def ray_errors(T_est, T_gt, C) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Translation error split along the viewing ray (range) and across it, metres, and the range itself.
 
     The ray runs from the camera centre C to the true ground keypoint T_gt; (..., 3) x3 -> three (...):
-    |error . ray| (a depth error), |error - (error . ray) ray| (a bearing error), |T_gt - C|. Away from the
-    optical axis a range error moves the point sideways in the world, so world t_x and t_y mix the two.
+    error . ray (a depth error, signed: > 0 is too far), |error - (error . ray) ray| (a bearing error),
+    |T_gt - C|. Away from the optical axis a range error moves the point sideways in the world, so world
+    t_x and t_y mix the two.
     """
     T_est, T_gt, C = (np.asarray(a, float) for a in (T_est, T_gt, C))
     ray = T_gt - C
@@ -58,7 +59,7 @@ def ray_errors(T_est, T_gt, C) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     err = T_est - T_gt
     along = np.sum(err * ray, axis=-1)
     across = np.linalg.norm(err - along[..., None] * ray, axis=-1)
-    return np.abs(along), across, dist
+    return along, across, dist
 
 
 def add_error(k_est, k_gt) -> np.ndarray:

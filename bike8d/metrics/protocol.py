@@ -192,7 +192,8 @@ def _metrics_3d(G: list[GtSample], P: list[Prediction], n_missing: int, records:
     Tg, Te = pg[:, list(TRANSLATION)], pe[:, list(TRANSLATION)]  # (N, 3)
     r_err = rotation_error_deg(Re, Rg) if len(G) else np.zeros(0)  # (N,) degrees
     t_err = translation_error(Te, Tg)  # (N,) metres
-    rng_err, cross_err, dist = ray_errors(Te, Tg, np.array([s.C for s in G]).reshape(-1, 3))  # (N,) x3
+    rng_signed, cross_err, dist = ray_errors(Te, Tg, np.array([s.C for s in G]).reshape(-1, 3))  # (N,) x3
+    rng_err = np.abs(rng_signed)
     kg = np.array([s.keypoints_3d for s in G]).reshape(-1, 11, 3)
     ke = np.array([p.keypoints_3d for p in P]).reshape(-1, 11, 3)
     add = add_error(ke, kg)  # (N,) metres
@@ -224,7 +225,8 @@ def _metrics_3d(G: list[GtSample], P: list[Prediction], n_missing: int, records:
         "iou3d_mean": mean_or_none(iou),
         "translation_ray": {"range_m": mean_or_none(rng_err), "cross_range_m": mean_or_none(cross_err),
                             "range_rel": mean_or_none(rng_err / dist),
-                            "cross_range_rel": mean_or_none(cross_err / dist)},
+                            "cross_range_rel": mean_or_none(cross_err / dist),
+                            "range_bias_rel": mean_or_none(rng_signed / dist)},
     }
 
 

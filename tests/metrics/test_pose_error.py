@@ -46,6 +46,8 @@ def test_ray_errors_split_range_and_bearing():
     along, across, dist = ray_errors(T + [[0.0, 0.3, 0.5], [0.6, 0.0, 0.8]], T, [C, C])
     np.testing.assert_allclose(dist, [12.0, 15.0])
     np.testing.assert_allclose(along, [0.5, 1.0])  # (0.6, 0, 0.8) is the second ray's own direction
+    far, _, _ = ray_errors(T - [[0.0, 0.0, 0.5], [0.6, 0.0, 0.8]], T, [C, C])  # towards the camera
+    np.testing.assert_allclose(far, [-0.5, -1.0])  # signed: too near is negative
     np.testing.assert_allclose(across, [0.3, 0.0], atol=1e-12)
     # across the ray only: a sideways step on the axis, or one perpendicular to the off-axis ray
     a, c, _ = ray_errors(T + [[0.2, 0.0, 0.0], [-0.8, 0.0, 0.6]], T, [C, C])

@@ -46,17 +46,20 @@ def test_translation_split_along_and_across_the_viewing_ray(gt):
     from bike8d.geometry import DEFAULT_C
 
     preds = perfect_predictions(gt)
-    dists = []
-    for p, a in zip(preds, gt["annotations"]):
+    dists, signs = [], []
+    for i, (p, a) in enumerate(zip(preds, gt["annotations"])):
         T = np.array([a["pose8d"][k] for k in ("t_x", "t_y", "t_z")])
         ray = T - DEFAULT_C
         dists.append(np.linalg.norm(ray))
-        step = 0.3 * ray / dists[-1]  # 30 cm further along the ray: a pure range error
+        signs.append(1.0 if i % 3 else -1.0)  # two in three too far, one too near
+        step = signs[-1] * 0.3 * ray / dists[-1]  # 30 cm along the ray: a pure range error
         for k, d in zip(("t_x", "t_y", "t_z"), step):
             p["pose8d"][k] += float(d)
     ray = compute_metrics(gt, preds)["translation_ray"]
     assert ray["range_m"] == pytest.approx(0.3) and ray["cross_range_m"] == pytest.approx(0.0, abs=1e-9)
     assert ray["range_rel"] == pytest.approx(np.mean(0.3 / np.array(dists)))
+    assert ray["range_bias_rel"] == pytest.approx(np.mean(0.3 * np.array(signs) / np.array(dists)))
+    assert len(set(signs)) == 2
     assert ray["cross_range_rel"] == pytest.approx(0.0, abs=1e-9)
     assert compute_metrics(gt, perfect_predictions(gt))["translation_ray"]["range_m"] == pytest.approx(0.0)
 
