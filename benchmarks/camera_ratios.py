@@ -9,7 +9,9 @@ MAE, the random-camera MAE and their ratio, then the same ratio on subsets of th
 
 - **paper size**: the bicycle's box (its longer side, px) within the paper set's 5-95 % range;
 - **near the axis**: the box's centre no farther from the principal point, in focal lengths, than the
-  paper set's 95th percentile.
+  paper set's 95th percentile;
+- **not truncated**: the bicycle wholly inside the frame (the annotation's `truncated` false; the paper
+  camera never cuts one off, a random camera does when the bicycle is near an edge).
 
 The paper's camera shows every bicycle at about 12 m, near the optical axis, 3-4 degrees from above; a
 random camera shows it at 2.5-40 m, up to 50 degrees off the axis and up to 30 degrees from above. The
@@ -41,7 +43,7 @@ def per_sample(data: str, eval_dir: str, split: str) -> tuple[np.ndarray, dict[s
     ev = evaluate(gt, preds, split)
     anns = {a["id"]: a for a in gt["annotations"]}
     images = {im["id"]: im for im in gt["images"]}
-    err, size, elev, off, dist = [], [], [], [], []
+    err, size, elev, off, dist, cut = [], [], [], [], [], []
     for r in ev.per_sample:
         if not r.get("matched"):
             raise SystemExit(f"{eval_dir}: image {r['image_id']} has no prediction")
@@ -49,6 +51,7 @@ def per_sample(data: str, eval_dir: str, split: str) -> tuple[np.ndarray, dict[s
         err.append([abs(r[f"err_{k}"]) for k in PARAMS])
         box = np.asarray(a.get("bbox_bicycle") or a["bbox"], float)
         size.append(max(box[2], box[3]))
+        cut.append(bool(a.get("truncated", False)))
         cam = im.get("camera") or {}
         K = np.asarray(cam.get("K", [[800, 0, im["width"] / 2], [0, 800, im["height"] / 2], [0, 0, 1]]),
                        float)
@@ -66,7 +69,7 @@ def per_sample(data: str, eval_dir: str, split: str) -> tuple[np.ndarray, dict[s
             raise SystemExit(f"{eval_dir}: MAE of {k} {err[:, j].mean():.6g} is not metrics.json's "
                              f"{m['mae'][k]:.6g}")
     view = {"size": np.asarray(size), "elevation": np.asarray(elev), "off_axis": np.asarray(off),
-            "distance": np.asarray(dist)}
+            "distance": np.asarray(dist), "truncated": np.asarray(cut)}
     return err, view, m
 
 
@@ -100,7 +103,7 @@ def main(argv: list[str] | None = None) -> dict:
     er, vr, _ = per_sample(*args.random, args.split_random)
     axis = float(np.percentile(vp["off_axis"], 95))
     subsets = {"all": np.ones(len(er), bool), "paper size": within(vr["size"], vp["size"]),
-               "near the axis": vr["off_axis"] <= axis}
+               "near the axis": vr["off_axis"] <= axis, "not truncated": ~vr["truncated"]}
     paper = ep.mean(0)
     rows = {k: er[sel].mean(0) for k, sel in subsets.items()}
     counts = {k: int(sel.sum()) for k, sel in subsets.items()}
