@@ -41,6 +41,7 @@ EXTRA_TERMS = ("heat", "near", "reproj")  # ours, off by default (weight 0): los
 ALL_TERMS = TERMS + EXTRA_TERMS
 REAL_TERMS = ("2DK", "aux", "heat", "reproj")  # what a real (2D-only) batch can supervise
 REAL_ONLY_TERMS = ("reproj",)  # never on a synthetic batch (its 3D labels say more)
+CON_TO = ("all", "no_translation", "keypoints")  # loss.con_to: what L_2Dcon's gradient reaches
 # Ablation rows of the paper's Table 4 and its 6D mode, as `disabled` lists.
 ABLATIONS: dict[str, tuple[str, ...]] = {
     "full": (),
@@ -59,7 +60,7 @@ class LossConfig:
     beta_3D: float = 0.5  # 3D keypoint residuals
     beta_2DK: float = 1.0  # 2D keypoints on I_b
     beta_2Dcon: float = 1.0  # consistency of Dec_2DK with the projected 3D keypoints
-    con_to_pose: bool = True  # L_2Dcon also moves the pose and shape towards Dec_2DK; false: only Dec_2DK
+    con_to: str = "all"  # what L_2Dcon moves besides Dec_2DK: all, no_translation, keypoints (CON_TO)
     beta_aux: float = 0.2  # auxiliary 2D box centre
     beta_heat: float = 0.0  # heatmap shape (keypoint_head: heatmap), not in the paper: 0 = off
     heat_sigma: float = 1.0  # its target Gaussian's sigma, in heatmap cells
@@ -71,6 +72,10 @@ class LossConfig:
     disabled: list[str] = field(
         default_factory=list
     )  # terms switched off, e.g. [ps] or the 6D mode ("off" is a YAML boolean)
+
+    def __post_init__(self):
+        if self.con_to not in CON_TO:
+            raise Bike8dError(f"loss.con_to: {self.con_to!r} is not one of {', '.join(CON_TO)}")
 
     def weight(self, name: str) -> float:
         return getattr(self, f"beta_{name}")
@@ -198,15 +203,21 @@ def _on_crop(X: torch.Tensor, batch, perspective: bool) -> torch.Tensor:
                          R=_R(batch, X.dtype), perspective=perspective)
 
 
-def loss_2Dcon(out, batch, pairs: str = "named", perspective: bool = False,
-               to_pose: bool = True) -> torch.Tensor:
+def loss_2Dcon(out, batch, pairs: str = "named", perspective: bool = False, to: str = "all") -> torch.Tensor:
     """Dec_2DK against the projected 3D keypoints; under "depth" naming the projected pairs are ordered
     by the predicted 3D keypoints' depth (the visibility labels travel with the keypoints).
-    to_pose: the gradient reaches the 3D keypoints too (the pose, shape and translation heads), so both
-    sides move towards each other; false: the projection is a fixed target and only Dec_2DK follows it.
-    A regressed keypoint set drawn towards its centroid (as L2 regression under doubt is) then no longer
-    pulls the depth out: docs/results.md, "A depth bias"."""
-    X = out["keypoints_3d"] if to_pose else out["keypoints_3d"].detach()
+    to (CON_TO): where the gradient goes besides Dec_2DK. "all" (the paper's reading): the 3D keypoints
+    too, so the pose, shape and translation move towards Dec_2DK as it moves towards them; "no_translation":
+    the same with the translation held (X = R p + T, so T is exactly replaced by a constant);
+    "keypoints": the projection is a fixed target and only Dec_2DK follows it. Regressed keypoints are
+    drawn towards their centroid under doubt, and through "all" that pulls the depth out (docs/results.md,
+    "A depth bias")."""
+    X = out["keypoints_3d"]
+    if to == "keypoints":
+        X = X.detach()
+    elif to == "no_translation":
+        T = out["pose"][:, None, T_X:T_Z + 1]
+        X = X - T + T.detach()
     projected = _on_crop(X, batch, perspective)
     target, vis, sym = _pair_targets(projected, batch["vis"], out["keypoints_3d"], batch, pairs, False)
     return _masked_l2(out["kp2d"], target, vis, sym)
@@ -349,7 +360,7 @@ def compute_losses(
         elif name == "2DK":
             terms[name] = loss_2DK(out, batch, pairs, real)
         elif name == "2Dcon":
-            terms[name] = loss_2Dcon(out, batch, pairs, perspective, cfg.con_to_pose)
+            terms[name] = loss_2Dcon(out, batch, pairs, perspective, cfg.con_to)
         elif name == "aux":
             terms[name] = loss_aux(out, batch)
         elif name == "heat":

@@ -8,8 +8,8 @@ import torch
 from bike8d.errors import Bike8dError
 from bike8d.kinematics.articulation import heading, repose
 from bike8d.kinematics.keypoints import LEFT_HANDLE, PEDAL_LEFT, PEDAL_RIGHT
-from bike8d.kinematics.pose import DOMAIN_CENTRE, DOMAIN_HALF, T_Z, THETA_P, THETA_S, THETA_X, THETA_Y
-from bike8d.losses import ABLATIONS, TERMS, LossConfig, compute_losses, loss_reproj, total_loss
+from bike8d.kinematics.pose import DOMAIN_CENTRE, DOMAIN_HALF, T_X, T_Z, THETA_P, THETA_S, THETA_X, THETA_Y
+from bike8d.losses import ABLATIONS, CON_TO, TERMS, LossConfig, compute_losses, loss_reproj, total_loss
 from tests.model.toydata import make_synthetic_set, truth_batch
 
 DELTA_SCALE = 0.1
@@ -309,22 +309,29 @@ def test_axial_pair_terms(batch):
     assert float(loss_near(flipped, batch, 0.0)) < 1e-6
 
 
-@pytest.mark.parametrize("to_pose", [True, False])
-def test_consistency_reaches_the_pose_only_when_asked(batch, to_pose):
-    """loss.con_to_pose: the same L_2Dcon value; its gradient reaches the translation only when true,
-    and Dec_2DK's keypoints either way."""
+@pytest.mark.parametrize("to", CON_TO)
+def test_consistency_reaches_what_it_is_told(batch, to):
+    """loss.con_to: the same L_2Dcon value whatever it reaches; its gradient reaches Dec_2DK's keypoints
+    always, the translation only under "all", the rotation and articulation under "all" and
+    "no_translation"."""
     _, kmu = truth(batch)
     pose = batch["pose"].clone()
     pose[:, T_Z] += 0.5  # the projection off the labels
+    pose[:, THETA_Y] += 20.0
     pose.requires_grad_(True)
     kp2d = batch["kp2d"].clone().requires_grad_(True)
     out = outputs_from(pose, batch["canonical"], kp2d, batch["box_info"][:, :2], kmu)
-    cfg = LossConfig(con_to_pose=to_pose)
-    con = compute_losses(out, batch, cfg, kmu, DELTA_SCALE)["2Dcon"]
+    con = compute_losses(out, batch, LossConfig(con_to=to), kmu, DELTA_SCALE)["2Dcon"]
     plain = outputs_from(pose.detach(), batch["canonical"], batch["kp2d"], batch["box_info"][:, :2], kmu)
     reference = compute_losses(plain, batch, LossConfig(), kmu, DELTA_SCALE)
     assert float(con) == pytest.approx(float(reference["2Dcon"]))
     g_pose, g_kp = torch.autograd.grad(con, [pose, kp2d], allow_unused=True)
     assert float(g_kp.abs().sum()) > 1e-6
-    pulled = 0.0 if g_pose is None else float(g_pose[:, T_Z].abs().sum())
-    assert (pulled > 1e-6) == to_pose
+    g_pose = torch.zeros_like(pose) if g_pose is None else g_pose
+    assert (float(g_pose[:, T_X:T_Z + 1].abs().sum()) > 1e-6) == (to == "all")
+    assert (float(g_pose[:, THETA_Y].abs().sum()) > 1e-6) == (to != "keypoints")
+
+
+def test_consistency_target_is_checked():
+    with pytest.raises(Bike8dError, match="loss.con_to"):
+        LossConfig(con_to="pose")
