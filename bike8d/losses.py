@@ -211,7 +211,7 @@ def loss_2Dcon(out, batch, pairs: str = "named", perspective: bool = False, to: 
     the same with the translation held (X = R p + T, so T is exactly replaced by a constant);
     "keypoints": the projection is a fixed target and only Dec_2DK follows it. Regressed keypoints are
     drawn towards their centroid under doubt, and through "all" that pulls the depth out (docs/results.md,
-    "A depth bias")."""
+    "Stage 2 of the perspective recipe, and a depth bias")."""
     X = out["keypoints_3d"]
     if to == "keypoints":
         X = X.detach()

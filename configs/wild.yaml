@@ -15,9 +15,13 @@
 #   bike8d synth --out MIX41 --camera random --random-camera-fraction 0.6 --rider-fraction 0.4 --num 10000 --seed 41
 #   OMP_NUM_THREADS=2 bike8d train --config configs/wild.yaml --data MIX41 --out runs/wildC \
 #       --set train.init=CPU_MODEL --set train.epochs=6 --set train.lr=5e-4 --set train.warmup_steps=200
-# Stages 1-4 and recipe C were measured with the affine crop: add --set model.perspective_crop=false
-# --set model.perspective_translation=false to reproduce them; this file's default is recipe C's with
-# perspective crops, the model measured last (docs/results.md, "Perspective crops").
+# Stages 1-4 and recipe C were measured with the affine crop and loss.con_to all: add --set
+# model.perspective_crop=false --set model.perspective_translation=false --set loss.con_to=all to
+# reproduce them. The measured best (docs/results.md, "Stage 2 of the perspective recipe", P3d): recipe C
+# with this file and --set loss.con_to=all, then a second stage with this file as it is on a fresh set,
+#   bike8d synth --out MIX43 --camera random --random-camera-fraction 0.6 --rider-fraction 0.4 --num 10000 --seed 43
+#   OMP_NUM_THREADS=2 bike8d train --config configs/wild.yaml --data MIX43 --out runs/wildP3 \
+#       --set train.init=runs/wildC --set train.epochs=5 --set train.lr=3e-4 --set train.warmup_steps=100
 model:
   encoder: conv
   crop_size: 192             # I_b side, px (paper 512)
@@ -56,6 +60,7 @@ loss:                        # the paper's weights
   beta_aux: 0.2
   beta_heat: 0.1             # heatmap peak at the part (not in the paper)
   beta_near: 0.1             # which point of a pair is nearer the camera (not in the paper)
+  con_to: keypoints          # L_2Dcon moves Dec_2DK only: with "all" the depth came out ~2 % too far
   disabled: []
 train:
   epochs: 16                 # 120k samples on a 7,500-frame training split
