@@ -47,6 +47,7 @@ model:
   heads_see_keypoints: true  # Dec_R and Dec_ps also read the 22 keypoint numbers
   fit_articulation: [theta_p]  # at inference: the crank angle that best explains the keypoints
   fit_pose: true               # then all 8 parameters: MAP of keypoints and the network's pose
+  fit_sigma_spread: 0.08       # diffuse heatmaps (parts cut off by the image edge) count less in the fit
   camera_aware: true         # any camera: view numbers, allocentric yaw, camera-relative translation
   perspective_crop: true     # I_b through a virtual camera turned to the box (docs/results.md, "Perspective crops")
   perspective_translation: true  # Dec_T's code in that camera
