@@ -75,7 +75,7 @@ class LossConfig:
 
     def __post_init__(self):
         if self.con_to not in CON_TO:
-            raise Bike8dError(f"loss.con_to: {self.con_to!r} is not one of {', '.join(CON_TO)}")
+            raise Bike8dError(f"loss.con_to: unknown target {self.con_to!r}; known: {', '.join(CON_TO)}")
 
     def weight(self, name: str) -> float:
         return getattr(self, f"beta_{name}")
