@@ -82,6 +82,8 @@ class TrainConfig:
     clutter: float = 0.0  # probability of distractors behind and occluders in front of the bicycle
     mask_grey: float = 0.0  # probability of the background greyed by a segmenter-like mask (--segmenter)
     clean: float = 0.0  # probability of an item with every lever above off, as the validation sees it
+    amodal_keypoints: bool = False  # synthetic keypoints outside the image get 2D targets (their
+    # projection, hidden) where they fall in the crop (data.loader.amodal_keypoints); False: none (paper)
     clean_box: str = "cyclist"  # a clean item's box, exact: "cyclist" (as the validation's), "bicycle",
     # or "either" (half and half, so the share of bicycle boxes stays box_kind's)
     frozen_samples: int = 0  # with a frozen crop encoder (model.encoder isnet): draw this many synthetic
@@ -348,7 +350,7 @@ def init_weights(net: Bike8dNet, mc: NetworkConfig, path: str) -> None:
 
 ITEM_KEYS = ("backgrounds", "background_photos", "augment_p", "augment_degrees", "background_scale",
              "background_bank", "box_kind", "box_noise", "flip_p", "colour", "photo", "clutter", "mask_grey",
-             "clean", "clean_box")
+             "clean", "clean_box", "amodal_keypoints")
 # the train fields an item depends on: encoded items (train.frozen_samples) are kept only for the same
 
 
@@ -433,6 +435,7 @@ def train(cfg: Config, data: str, out: str, real: str | None = None, resume: boo
         clean=cfg.train.clean,
         clean_box=cfg.train.clean_box,
         perspective=mc.perspective_crop,
+        amodal=cfg.train.amodal_keypoints,
         looks=Looks(colour=cfg.train.colour, photo=cfg.train.photo, clutter=cfg.train.clutter,
                     mask_grey=cfg.train.mask_grey),
     )

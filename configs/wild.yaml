@@ -17,11 +17,15 @@
 #       --set train.init=CPU_MODEL --set train.epochs=6 --set train.lr=5e-4 --set train.warmup_steps=200
 # Stages 1-4 and recipe C were measured with the affine crop and loss.con_to all: add --set
 # model.perspective_crop=false --set model.perspective_translation=false --set loss.con_to=all to
-# reproduce them. The measured best (docs/results.md, "Stage 2 of the perspective recipe", P3d): recipe C
-# with this file and --set loss.con_to=all, then a second stage with this file as it is on a fresh set,
+# reproduce them. The measured best (docs/results.md, "Random cameras only, and a soup"): recipe C with
+# this file and --set loss.con_to=all, then two second stages with this file as it is, one on a set with
+# 60 % random cameras and one on random cameras only, then their average in weight space,
 #   bike8d synth --out MIX43 --camera random --random-camera-fraction 0.6 --rider-fraction 0.4 --num 10000 --seed 43
+#   bike8d synth --out MIX45 --camera random --random-camera-fraction 1.0 --rider-fraction 0.4 --num 10000 --seed 45
 #   OMP_NUM_THREADS=2 bike8d train --config configs/wild.yaml --data MIX43 --out runs/wildP3 \
 #       --set train.init=runs/wildC --set train.epochs=5 --set train.lr=3e-4 --set train.warmup_steps=100
+#   (the same with --data MIX45 --out runs/wildP3r)
+#   python scripts/blend_models.py runs/wildP3 runs/wildP3r --weight 0.5 --out wild.safetensors
 model:
   encoder: conv
   crop_size: 192             # I_b side, px (paper 512)
@@ -48,6 +52,7 @@ model:
   fit_articulation: [theta_p]  # at inference: the crank angle that best explains the keypoints
   fit_pose: true               # then all 8 parameters: MAP of keypoints and the network's pose
   fit_sigma_spread: 0.08       # diffuse heatmaps (parts cut off by the image edge) count less in the fit
+  fit_flip: true               # the flip test: the mirrored crop read too (twice the network's time)
   camera_aware: true         # any camera: view numbers, allocentric yaw, camera-relative translation
   perspective_crop: true     # I_b through a virtual camera turned to the box (docs/results.md, "Perspective crops")
   perspective_translation: true  # Dec_T's code in that camera

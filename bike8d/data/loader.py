@@ -27,7 +27,7 @@ from PIL import Image
 from bike8d.data import coco, composite, looks
 from bike8d.data.looks import Looks
 from bike8d.errors import Bike8dError
-from bike8d.geometry.camera import mirror_camera
+from bike8d.geometry.camera import mirror_camera, project, to_camera
 from bike8d.geometry.crop import box_info, crop_points, mirror_box, normalise_crop, recrop, warp_crop
 from bike8d.kinematics.keypoints import FLIP_PERMUTATION, NUM_KEYPOINTS
 
@@ -122,22 +122,45 @@ def _read(path: str, mode: str) -> np.ndarray:
         raise Bike8dError(f"image {path}: cannot be read ({e})") from None
 
 
+def amodal_keypoints(kp: np.ndarray, keypoints_3d, K: np.ndarray, C: np.ndarray, R: np.ndarray) -> np.ndarray:
+    """kp (11, 3) = (u, v, vis) with each keypoint outside the image (vis 0, SPEC §5) replaced by the
+    projection of its 3D keypoint and vis 1 (hidden), when it lies in front of the camera: a target for
+    the part of a truncated bicycle the image cuts off. Real samples (no keypoints_3d) are unchanged."""
+    if keypoints_3d is None:
+        return kp
+    X = np.asarray(keypoints_3d, np.float64)
+    out = (kp[:, 2] <= 0) & (to_camera(X, C, R)[:, 2] > 0)
+    if out.any():
+        kp = kp.copy()
+        kp[out, :2], kp[out, 2] = project(X, K, C, R)[out], 1.0
+    return kp
+
+
 def _targets(sample, W: int, H: int, crop_size: int, flip: bool, box: np.ndarray | None = None,
-             perspective: bool = False) -> dict:
+             perspective: bool = False, amodal: bool = False) -> dict:
     """Everything but the pixels: box numbers, crop keypoints, camera, 3D fields (zeros on real samples).
     A flipped sample's camera is mirrored too (geometry.camera.mirror_camera: u -> W - u, R -> M R M):
     the view numbers of a camera-aware network then describe the flipped image. box: the crop's box
-    (the sample's bbox when None); perspective: the crop is P_b's (geometry.crop), through the camera."""
+    (the sample's bbox when None); perspective: the crop is P_b's (geometry.crop), through the camera;
+    amodal: keypoints outside the image get their projection as a target where it falls in the crop
+    (amodal_keypoints; train.amodal_keypoints)."""
     box = np.asarray(sample.bbox if box is None else box, np.float64).copy()
     kp = np.asarray(sample.keypoints, np.float64).copy()  # (11, 3)
     K, C, R = (np.asarray(a, np.float64) for a in (sample.K, sample.C, sample.R))
+    filled = np.zeros(NUM_KEYPOINTS, bool)
+    if amodal:
+        kp_in = kp
+        kp = amodal_keypoints(kp, getattr(sample, "keypoints_3d", None), K, C, R)
+        filled = (kp[:, 2] > 0) & (kp_in[:, 2] <= 0)
     if flip:
         K, C, R = mirror_camera(K, C, R, W)
         box = mirror_box(box, W)
         seen = kp[:, 2] > 0
         kp[seen, 0] = W - kp[seen, 0]
         kp = kp[list(FLIP_PERMUTATION)]
+        filled = filled[list(FLIP_PERMUTATION)]
     kp2d = normalise_crop(crop_points(kp[:, :2], box, crop_size, K if perspective else None), crop_size)
+    kp[filled & (np.abs(kp2d) > 1).any(1), 2] = 0.0  # a cut-off keypoint beyond the crop: no target
     kp2d[kp[:, 2] <= 0] = 0.0
     zeros3 = np.zeros((NUM_KEYPOINTS, 3), np.float32)
     item = {
@@ -197,6 +220,7 @@ class SyntheticDataset(torch.utils.data.Dataset):
     crop is cut from it (geometry.crop.recrop).
     perspective: every crop is P_b's (geometry.crop: a camera-aware network's model.perspective_crop),
     its keypoints, its re-crops from the cached context crop and its background's alike.
+    amodal: the keypoints the image cuts off get 2D targets where they fall in the crop (amodal_keypoints).
     clean: the probability an item is drawn as the validation sees it, every sim-to-real lever off: an
     exact box (of kind clean_box: the cyclist box, the validation's, by default; "either" keeps
     box_kind's share of bicycle boxes among the clean items too), no UV rotation, none of `looks`, a
@@ -225,9 +249,10 @@ class SyntheticDataset(torch.utils.data.Dataset):
         clean: float = 0.0,
         clean_box: str = "cyclist",
         perspective: bool = False,
+        amodal: bool = False,
     ):
         check_samples(samples, root, synthetic=True)
-        self.perspective = perspective
+        self.perspective, self.amodal = perspective, amodal
         if not 0.0 <= clean <= 1.0:
             raise Bike8dError(f"train.clean: a probability in [0, 1], got {clean}")
         check_box_kind(box_kind)
@@ -300,7 +325,8 @@ class SyntheticDataset(torch.utils.data.Dataset):
         if self._context:
             box = pick_box(s, self.clean_box, rng) if clean else self._box(s, rng, W, H)
             fg_crop = recrop(fg_crop, context_box(s.bbox), box, self.crop_size, K=self._K(s))
-        item = _targets(s, W, H, self.crop_size, flip=False, box=box, perspective=self.perspective)
+        item = _targets(s, W, H, self.crop_size, flip=False, box=box, perspective=self.perspective,
+                        amodal=self.amodal)
         box = item["box"].double().numpy()
         if augment and self.augment_p > 0:  # the same draw for both views
             aug_seed = int(rng.integers(2**63))
