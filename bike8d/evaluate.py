@@ -36,9 +36,10 @@ def eval_dataset(
             augment=False,
             background_scale=background_scale,
             perspective=model_cfg.perspective_crop,
+            edge_context=model_cfg.edge_context,
         )
     return RealDataset(samples, root, model_cfg.crop_size, model_cfg.image_size, flip_p=0.0,
-                       perspective=model_cfg.perspective_crop)
+                       perspective=model_cfg.perspective_crop, edge_context=model_cfg.edge_context)
 
 
 @torch.inference_mode()
@@ -71,9 +72,11 @@ def predict(
         # the flip test reads the mirrored crop too; the losses stay those of the input as it is
         out, fitted = model.read(crop, image, batch["box_info"], cams, batch["box"], model.cfg.fit_flip)
         samples = [dataset.samples[int(i)] for i in batch["index"]]
-        new = to_predictions(fitted, [s.bbox for s in samples], [s.image_id for s in samples],
+        new = to_predictions(fitted, batch["box"].double().cpu().numpy(), [s.image_id for s in samples],
                              model.cfg.crop_size,
                              batch["K"].double().cpu().numpy() if model.cfg.perspective_crop else None)
+        for p, s in zip(new, samples):  # the box as given, not the crop's (model.edge_context)
+            p["bbox"] = [float(v) for v in s.bbox]
         if not model.cfg.camera_aware:
             kc = fitted["canonical"].double().cpu().numpy()
             for p, k, s, Kn in zip(new, kc, samples, cams["K"].double().cpu().numpy()):

@@ -20,7 +20,7 @@ import torch
 
 from bike8d.errors import Bike8dError
 from bike8d.geometry.camera import Camera, retarget_translation
-from bike8d.geometry.crop import box_info, denormalise_crop, uncrop_points, warp_crop
+from bike8d.geometry.crop import box_info, denormalise_crop, edge_context_box, uncrop_points, warp_crop
 from bike8d.geometry.rotation import euler_xyz_from_matrix, euler_xyz_to_matrix
 from bike8d.kinematics.articulation import heading, heading_deg, repose
 from bike8d.kinematics.pose import ROTATION, TRANSLATION, pose_from_dict, pose_to_dict
@@ -180,7 +180,7 @@ class Predictor:
         """[(image, boxes, camera (as in predict) or None, image_id), ...] -> one list of dicts per item;
         the boxes of all items go through the network `batch_size` at a time (one forward a batch)."""
         cfg = self.model.cfg
-        parts, meta = [], []  # per item: inputs; (item index, box, camera, image_id)
+        parts, meta = [], []  # per item: inputs; (item index, box, camera, image_id, the crop's box)
         for n, (image, boxes, camera, image_id) in enumerate(items):
             image, boxes = _check_image(image), _check_boxes(boxes)
             if not len(boxes):
@@ -189,9 +189,10 @@ class Predictor:
             if camera is None:
                 log.info("no camera given: using the SPEC default camera scaled to %dx%d", W, H)
             cam = as_camera(camera, W, H)
-            parts.append(prepare_inputs(image, boxes, cfg.crop_size, cfg.image_size,
+            seen = edge_context_box(boxes, W, H, cfg.edge_context)  # the crops' boxes
+            parts.append(prepare_inputs(image, seen, cfg.crop_size, cfg.image_size,
                                         cam.K if cfg.perspective_crop else None))
-            meta += [(n, b, cam, image_id) for b in boxes]
+            meta += [(n, b, cam, image_id, c) for b, c in zip(boxes, seen)]
         results: list[list[dict]] = [[] for _ in items]
         if not meta:
             return results
@@ -206,7 +207,7 @@ class Predictor:
     @torch.inference_mode()
     def _forward(self, x: dict, rows) -> list[dict]:
         aware = self.model.cfg.camera_aware
-        boxes = np.array([r[1] for r in rows])
+        boxes = np.array([r[4] for r in rows])  # the crops' boxes (model.edge_context)
         cams = [r[2] for r in rows]
         # the camera the network works in: the photo's own (camera-aware) or its training camera
         nets = cams if aware else [Camera.spec_scaled(c.width, c.height) for c in cams]
@@ -225,7 +226,8 @@ class Predictor:
         preds = to_predictions(out, boxes, [r[3] for r in rows], self.model.cfg.crop_size,
                                [c.K for c in nets] if self.model.cfg.perspective_crop else None)
         kc = out["canonical"].double().cpu().numpy()
-        for p, k, cam, net in zip(preds, kc, cams, nets):
+        for p, k, cam, net, row in zip(preds, kc, cams, nets, rows):
+            p["bbox"] = [float(v) for v in row[1]]  # the box as given
             if not aware:
                 carry_to_camera(p, k, net, cam)
             p["keypoints_3d_canonical"] = k.tolist()

@@ -301,7 +301,8 @@ CAMERA_KEY = "camera_aware"
 RETOLD = ("dec_t.2.weight", "dec_t.2.bias")  # Dec_T's output layer: its numbers mean another thing when
 # camera_aware changes (domain-normalised T against the ground keypoint's place and depth code)
 BOX_READERS = ("l_k.net.0.weight", "l_t.net.0.weight")  # the layers reading latent ++ box numbers
-PERSPECTIVE_KEYS = ("perspective_crop", "perspective_translation")  # the same weights, other crops
+PERSPECTIVE_KEYS = ("perspective_crop", "perspective_translation", "edge_context")  # the same weights, other
+# crops
 
 
 def init_weights(net: Bike8dNet, mc: NetworkConfig, path: str) -> None:
@@ -435,6 +436,7 @@ def train(cfg: Config, data: str, out: str, real: str | None = None, resume: boo
         clean=cfg.train.clean,
         clean_box=cfg.train.clean_box,
         perspective=mc.perspective_crop,
+        edge_context=mc.edge_context,
         amodal=cfg.train.amodal_keypoints,
         looks=Looks(colour=cfg.train.colour, photo=cfg.train.photo, clutter=cfg.train.clutter,
                     mask_grey=cfg.train.mask_grey),
@@ -444,7 +446,8 @@ def train(cfg: Config, data: str, out: str, real: str | None = None, resume: boo
     if real is not None:
         _, real_samples = load_split(real, "train", synthetic=False)
         real_ds = RealDataset(real_samples, real, mc.crop_size, mc.image_size, flip_p=cfg.train.flip_p,
-                              box_kind=cfg.train.box_kind, perspective=mc.perspective_crop)
+                              box_kind=cfg.train.box_kind, perspective=mc.perspective_crop,
+                              edge_context=mc.edge_context)
 
     net = build_network(mc, torch.tensor(kappa_mu(train_samples))).to(device)
     if cfg.train.channels_last:

@@ -17,9 +17,10 @@
 #       --set train.init=CPU_MODEL --set train.epochs=6 --set train.lr=5e-4 --set train.warmup_steps=200
 # Stages 1-4 and recipe C were measured with the affine crop and loss.con_to all: add --set
 # model.perspective_crop=false --set model.perspective_translation=false --set loss.con_to=all to
-# reproduce them. The measured best (docs/results.md, "Random cameras only, and a soup"): recipe C with
-# this file and --set loss.con_to=all, then two second stages with this file as it is, one on a set with
-# 60 % random cameras and one on random cameras only, then their average in weight space,
+# reproduce them. The measured best (docs/results.md, "Cut-off keypoints, random cameras only, and a
+# soup"): recipe C with this file and --set loss.con_to=all, then two second stages with this file as it
+# is, one on a set with 60 % random cameras and one on random cameras only, then their average in weight
+# space,
 #   bike8d synth --out MIX43 --camera random --random-camera-fraction 0.6 --rider-fraction 0.4 --num 10000 --seed 43
 #   bike8d synth --out MIX45 --camera random --random-camera-fraction 1.0 --rider-fraction 0.4 --num 10000 --seed 45
 #   OMP_NUM_THREADS=2 bike8d train --config configs/wild.yaml --data MIX43 --out runs/wildP3 \

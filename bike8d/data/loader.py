@@ -28,7 +28,15 @@ from bike8d.data import coco, composite, looks
 from bike8d.data.looks import Looks
 from bike8d.errors import Bike8dError
 from bike8d.geometry.camera import mirror_camera, project, to_camera
-from bike8d.geometry.crop import box_info, crop_points, mirror_box, normalise_crop, recrop, warp_crop
+from bike8d.geometry.crop import (
+    box_info,
+    crop_points,
+    edge_context_box,
+    mirror_box,
+    normalise_crop,
+    recrop,
+    warp_crop,
+)
 from bike8d.kinematics.keypoints import FLIP_PERMUTATION, NUM_KEYPOINTS
 
 # OpenCV's own pthreads pool, left at its default (all cores), keeps spinning between calls and slowed the
@@ -221,6 +229,8 @@ class SyntheticDataset(torch.utils.data.Dataset):
     perspective: every crop is P_b's (geometry.crop: a camera-aware network's model.perspective_crop),
     its keypoints, its re-crops from the cached context crop and its background's alike.
     amodal: the keypoints the image cuts off get 2D targets where they fall in the crop (amodal_keypoints).
+    edge_context: boxes touching the image border are grown beyond it (geometry.crop.edge_context_box), the
+    crop then cut from the cached context crop.
     clean: the probability an item is drawn as the validation sees it, every sim-to-real lever off: an
     exact box (of kind clean_box: the cyclist box, the validation's, by default; "either" keeps
     box_kind's share of bicycle boxes among the clean items too), no UV rotation, none of `looks`, a
@@ -250,9 +260,10 @@ class SyntheticDataset(torch.utils.data.Dataset):
         clean_box: str = "cyclist",
         perspective: bool = False,
         amodal: bool = False,
+        edge_context: float = 0.0,
     ):
         check_samples(samples, root, synthetic=True)
-        self.perspective, self.amodal = perspective, amodal
+        self.perspective, self.amodal, self.edge_context = perspective, amodal, edge_context
         if not 0.0 <= clean <= 1.0:
             raise Bike8dError(f"train.clean: a probability in [0, 1], got {clean}")
         check_box_kind(box_kind)
@@ -261,8 +272,8 @@ class SyntheticDataset(torch.utils.data.Dataset):
             raise Bike8dError(f"train.box_noise: must be in [0, 2] (1 = detector-like), got {box_noise}")
         self.box_kind, self.box_noise, self.looks = box_kind, box_noise, looks or Looks()
         self.clean, self.clean_box = (clean if augment else 0.0), clean_box
-        self._context = augment and (box_noise > 0 or box_kind != "cyclist"
-                                     or (self.clean > 0 and clean_box != "cyclist"))
+        self._context = edge_context > 0 or augment and (box_noise > 0 or box_kind != "cyclist"
+                                                         or (self.clean > 0 and clean_box != "cyclist"))
         self.samples, self.crop_size, self.image_size = list(samples), crop_size, image_size
         self.backgrounds = composite.Backgrounds(backgrounds, background_photos if augment else 1.0)
         self.augment, self.augment_p, self.augment_degrees = augment, augment_p, augment_degrees
@@ -324,6 +335,7 @@ class SyntheticDataset(torch.utils.data.Dataset):
         box = None
         if self._context:
             box = pick_box(s, self.clean_box, rng) if clean else self._box(s, rng, W, H)
+            box = edge_context_box(box, W, H, self.edge_context)
             fg_crop = recrop(fg_crop, context_box(s.bbox), box, self.crop_size, K=self._K(s))
         item = _targets(s, W, H, self.crop_size, flip=False, box=box, perspective=self.perspective,
                         amodal=self.amodal)
@@ -384,10 +396,10 @@ class RealDataset(torch.utils.data.Dataset):
     """Real images with 2D keypoints and boxes; horizontal flip with probability flip_p (training)."""
 
     def __init__(self, samples, root: str, crop_size: int, image_size: int, flip_p: float = 0.5,
-                 box_kind: str = "cyclist", perspective: bool = False):
+                 box_kind: str = "cyclist", perspective: bool = False, edge_context: float = 0.0):
         check_samples(samples, root, synthetic=False)
         check_box_kind(box_kind)
-        self.perspective = perspective
+        self.perspective, self.edge_context = perspective, edge_context
         self.samples, self.crop_size, self.image_size, self.flip_p = (
             list(samples),
             crop_size,
@@ -404,8 +416,9 @@ class RealDataset(torch.utils.data.Dataset):
         s = self.samples[index]
         rng = np.random.default_rng(seed)
         flip = bool(rng.random() < self.flip_p)
-        box = pick_box(s, self.box_kind, rng)
-        item = make_item(_read(s.file_name, "RGB"), s, self.crop_size, self.image_size, flip=flip, box=box,
+        rgb = _read(s.file_name, "RGB")
+        box = edge_context_box(pick_box(s, self.box_kind, rng), rgb.shape[1], rgb.shape[0], self.edge_context)
+        item = make_item(rgb, s, self.crop_size, self.image_size, flip=flip, box=box,
                          perspective=self.perspective)
         item["index"] = torch.tensor(index)
         return item

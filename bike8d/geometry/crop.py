@@ -123,6 +123,21 @@ def uncrop_points(uv_crop: torch.Tensor, box: torch.Tensor, size: int = 512, K: 
     return torch.stack([u, v], -1)
 
 
+def edge_context_box(boxes, W: float, H: float, frac: float) -> np.ndarray:
+    """Boxes (..., 4) [x, y, w, h] that touch the W x H image's border (within half a pixel, as the view
+    numbers' truncation flag) grown by `frac` box sides (max(w, h)) beyond each border they touch, so the
+    crop shows where the image ends and the part of the bicycle it cuts off has room (model.edge_context).
+    frac 0 returns the boxes as they are."""
+    b = np.array(boxes, np.float64, copy=True)
+    if frac <= 0:
+        return b
+    x, y, w, h = (b[..., i] for i in range(4))
+    grow = frac * np.maximum(w, h)
+    left, top = (x <= 0.5) * grow, (y <= 0.5) * grow
+    right, bottom = (x + w >= W - 0.5) * grow, (y + h >= H - 0.5) * grow
+    return np.stack([x - left, y - top, w + left + right, h + top + bottom], -1)
+
+
 def crop_matrix(box, size: int = 512) -> np.ndarray:
     """H_b as a 2 x 3 affine matrix (float64) acting on continuous pixel coordinates."""
     x, y, w, h = (float(t) for t in box)

@@ -161,3 +161,5 @@ class NetworkConfig:
     # box centre (geometry.crop), instead of the affine H_b; keypoints, the fit and L_2Dcon alike
     perspective_translation: bool = False  # with perspective_crop: Dec_T's code (the ground keypoint's
     # place and log q) read in the crop's own camera (K_v, C, R_v R; the box [0, 0, S, S]), not the image's
+    edge_context: float = 0.0  # a box touching the image border is grown this many box sides beyond it
+    # before the crop (geometry.crop.edge_context_box): the crop shows where the image ends; 0: as given

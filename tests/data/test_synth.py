@@ -292,3 +292,27 @@ def test_perspective_crops_keep_the_keypoints_on_the_foreground(random_cameras, 
             if 0 <= u < 96 and 0 <= v < 96:  # the parts inside the crop
                 near = alpha[max(int(v) - 1, 0):int(v) + 2, max(int(u) - 1, 0):int(u) + 2]
                 assert near.max() > 0, (i, u, v)
+
+
+def test_edge_context_items_crop_the_grown_box(random_cameras):
+    """SyntheticDataset(edge_context=...) (model.edge_context), validation items: the crop's box is the
+    annotation's grown beyond the image borders it touches, the keypoints' targets follow it, and a box
+    inside the image is left as it is."""
+    from bike8d.data.loader import SyntheticDataset
+    from bike8d.geometry.crop import crop_points, denormalise_crop, edge_context_box
+
+    ds = load_dataset(random_cameras, require_3d=True)
+    data = SyntheticDataset(ds.samples, random_cameras, 96, 32, augment=False, perspective=True,
+                            edge_context=0.25)
+    grown = 0
+    for i, s in enumerate(ds.samples):
+        item = data[(i, i)]
+        box = item["box"].double().numpy()
+        np.testing.assert_allclose(box, edge_context_box(s.bbox, s.width, s.height, 0.25), atol=1e-4)
+        grown += not np.allclose(box, s.bbox)
+        seen = s.keypoints[:, 2] > 0
+        kp = denormalise_crop(item["kp2d"].double().numpy(), 96)
+        np.testing.assert_allclose(kp[seen], crop_points(s.keypoints[:, :2], box, 96, K=s.K)[seen], atol=1e-3)
+    touching = [s for s in ds.samples if s.bbox[0] <= 0.5 or s.bbox[1] <= 0.5
+                or s.bbox[0] + s.bbox[2] >= s.width - 0.5 or s.bbox[1] + s.bbox[3] >= s.height - 0.5]
+    assert grown == len(touching) > 0, (grown, len(touching))
