@@ -401,6 +401,9 @@ def build_network(cfg: NetworkConfig, kappa_mu: torch.Tensor | None = None) -> B
                           "is turned from the image's own)")
     if cfg.perspective_translation and not cfg.perspective_crop:
         raise Bike8dError("model.perspective_translation: needs model.perspective_crop true")
+    if not 0.0 <= cfg.edge_context <= 2.0:
+        raise Bike8dError(f"model.edge_context: box sides beyond the image border, in [0, 2]; "
+                          f"got {cfg.edge_context}")
     if cfg.keypoint_pairs not in KEYPOINT_PAIRS:
         raise Bike8dError(
             f"model.keypoint_pairs: unknown naming {cfg.keypoint_pairs!r}; known: {', '.join(KEYPOINT_PAIRS)}"

@@ -47,3 +47,15 @@ def test_predictor_crops_the_grown_box_and_answers_with_the_given_one(models):
                                [c_cut["pose8d"][k] for k in c_cut["pose8d"]], atol=1e-4)  # batch of 2 vs 1
     assert c_cut["bbox"] != cut
     assert not np.allclose(b_cut["keypoints_2d"], a_cut["keypoints_2d"], atol=1e-3)
+
+
+def test_edge_context_out_of_range_is_refused():
+    import torch
+
+    from bike8d.errors import Bike8dError
+    from bike8d.model.config import NetworkConfig
+    from bike8d.model.network import build_network
+    from tests.model.toydata import BASE_KEYPOINTS
+
+    with pytest.raises(Bike8dError, match="model.edge_context"):
+        build_network(NetworkConfig(edge_context=-0.1), torch.tensor(BASE_KEYPOINTS, dtype=torch.float32))
