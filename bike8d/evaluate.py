@@ -72,11 +72,10 @@ def predict(
         # the flip test reads the mirrored crop too; the losses stay those of the input as it is
         out, fitted = model.read(crop, image, batch["box_info"], cams, batch["box"], model.cfg.fit_flip)
         samples = [dataset.samples[int(i)] for i in batch["index"]]
-        new = to_predictions(fitted, batch["box"].double().cpu().numpy(), [s.image_id for s in samples],
+        new = to_predictions(fitted, [s.bbox for s in samples], [s.image_id for s in samples],
                              model.cfg.crop_size,
-                             batch["K"].double().cpu().numpy() if model.cfg.perspective_crop else None)
-        for p, s in zip(new, samples):  # the box as given, not the crop's (model.edge_context)
-            p["bbox"] = [float(v) for v in s.bbox]
+                             batch["K"].double().cpu().numpy() if model.cfg.perspective_crop else None,
+                             batch["box"].double().cpu().numpy())  # the crops' boxes (model.edge_context)
         if not model.cfg.camera_aware:
             kc = fitted["canonical"].double().cpu().numpy()
             for p, k, s, Kn in zip(new, kc, samples, cams["K"].double().cpu().numpy()):

@@ -45,15 +45,17 @@ def prepare_inputs(rgb: np.ndarray, boxes: np.ndarray, crop_size: int, image_siz
     }
 
 
-def to_predictions(out: dict, boxes: np.ndarray, image_ids, crop_size: int, K=None) -> list[dict]:
-    """Network outputs (batch) -> SPEC §6 dicts; keypoints_2d: Dec_2DK's, mapped back to the image
-    (through each box's P_b with K (N, 3, 3), the cameras of perspective crops)."""
+def to_predictions(out: dict, boxes: np.ndarray, image_ids, crop_size: int, K=None,
+                   crop_boxes: np.ndarray | None = None) -> list[dict]:
+    """Network outputs (batch) -> SPEC §6 dicts for the given boxes; keypoints_2d: Dec_2DK's, mapped back
+    to the image through the crops' boxes (`crop_boxes`, those of model.edge_context; `boxes` when None),
+    by each box's P_b with K (N, 3, 3), the cameras of perspective crops."""
     pose = out["pose"].detach().double().cpu().numpy()
     kp3d = out["keypoints_3d"].detach().double().cpu().numpy()
     head = out["heading"].detach().double().cpu().numpy()
     kp2d = uncrop_points(
         denormalise_crop(out["kp2d"].detach().double().cpu().numpy(), crop_size),
-        np.asarray(boxes, float),
+        np.asarray(boxes if crop_boxes is None else crop_boxes, float),
         crop_size,
         None if K is None else np.asarray(K, float),
     )
@@ -207,13 +209,13 @@ class Predictor:
     @torch.inference_mode()
     def _forward(self, x: dict, rows) -> list[dict]:
         aware = self.model.cfg.camera_aware
-        boxes = np.array([r[4] for r in rows])  # the crops' boxes (model.edge_context)
+        boxes, seen = np.array([r[1] for r in rows]), np.array([r[4] for r in rows])  # given, the crops'
         cams = [r[2] for r in rows]
         # the camera the network works in: the photo's own (camera-aware) or its training camera
         nets = cams if aware else [Camera.spec_scaled(c.width, c.height) for c in cams]
         t = lambda a: torch.as_tensor(np.array(a), dtype=torch.float32).to(self.device)
         camera = {"K": t([c.K for c in nets]), "C": t([c.C for c in nets]), "R": t([c.R for c in nets]),
-                  "box": t(boxes), "size": t([[c.width, c.height] for c in nets])}
+                  "box": t(seen), "size": t([[c.width, c.height] for c in nets])}
         x = {k: v.to(self.device) for k, v in x.items()}
         fit_K = None
         if self.model.cfg.fit_camera not in ("network", "photo"):
@@ -224,10 +226,9 @@ class Predictor:
         _, out = self.model.read(x["crop"], x["image"], x["box_info"], camera, camera["box"], self.flip,
                                  fit_K=fit_K)
         preds = to_predictions(out, boxes, [r[3] for r in rows], self.model.cfg.crop_size,
-                               [c.K for c in nets] if self.model.cfg.perspective_crop else None)
+                               [c.K for c in nets] if self.model.cfg.perspective_crop else None, seen)
         kc = out["canonical"].double().cpu().numpy()
-        for p, k, cam, net, row in zip(preds, kc, cams, nets, rows):
-            p["bbox"] = [float(v) for v in row[1]]  # the box as given
+        for p, k, cam, net in zip(preds, kc, cams, nets):
             if not aware:
                 carry_to_camera(p, k, net, cam)
             p["keypoints_3d_canonical"] = k.tolist()

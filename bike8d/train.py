@@ -301,8 +301,7 @@ CAMERA_KEY = "camera_aware"
 RETOLD = ("dec_t.2.weight", "dec_t.2.bias")  # Dec_T's output layer: its numbers mean another thing when
 # camera_aware changes (domain-normalised T against the ground keypoint's place and depth code)
 BOX_READERS = ("l_k.net.0.weight", "l_t.net.0.weight")  # the layers reading latent ++ box numbers
-PERSPECTIVE_KEYS = ("perspective_crop", "perspective_translation", "edge_context")  # the same weights, other
-# crops
+PERSPECTIVE_KEYS = ("perspective_crop", "perspective_translation", "edge_context")  # same weights, new crops
 
 
 def init_weights(net: Bike8dNet, mc: NetworkConfig, path: str) -> None:

@@ -123,18 +123,22 @@ def uncrop_points(uv_crop: torch.Tensor, box: torch.Tensor, size: int = 512, K: 
     return torch.stack([u, v], -1)
 
 
+def border_sides(x, y, w, h, W, H):
+    """Which sides of boxes (x, y, w, h) touch the W x H image's border, within half a pixel: (left, top,
+    right, bottom) booleans, numpy or torch alike (the view numbers' truncation flag, edge_context_box)."""
+    return x <= 0.5, y <= 0.5, x + w >= W - 0.5, y + h >= H - 0.5
+
+
 def edge_context_box(boxes, W: float, H: float, frac: float) -> np.ndarray:
-    """Boxes (..., 4) [x, y, w, h] that touch the W x H image's border (within half a pixel, as the view
-    numbers' truncation flag) grown by `frac` box sides (max(w, h)) beyond each border they touch, so the
-    crop shows where the image ends and the part of the bicycle it cuts off has room (model.edge_context).
-    frac 0 returns the boxes as they are."""
+    """Boxes (..., 4) [x, y, w, h] that touch the W x H image's border (border_sides) grown by `frac` box
+    sides (max(w, h)) beyond each border they touch, so the crop shows where the image ends and the part
+    of the bicycle it cuts off has room (model.edge_context). frac 0 returns the boxes as they are."""
     b = np.array(boxes, np.float64, copy=True)
     if frac <= 0:
         return b
     x, y, w, h = (b[..., i] for i in range(4))
     grow = frac * np.maximum(w, h)
-    left, top = (x <= 0.5) * grow, (y <= 0.5) * grow
-    right, bottom = (x + w >= W - 0.5) * grow, (y + h >= H - 0.5) * grow
+    left, top, right, bottom = (side * grow for side in border_sides(x, y, w, h, W, H))
     return np.stack([x - left, y - top, w + left + right, h + top + bottom], -1)
 
 

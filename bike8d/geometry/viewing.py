@@ -26,6 +26,7 @@ import torch
 
 from bike8d.geometry._backend import numpy_compatible
 from bike8d.geometry.camera import project, rays, to_camera
+from bike8d.geometry.crop import border_sides
 
 VIEW_INFO_DIM = 7
 LOG_Q_RANGE = (math.log(0.3), math.log(6.0))  # q = z s / f, metres: a truncated child's bike .. a tandem
@@ -65,7 +66,8 @@ def view_info(box: torch.Tensor, K: torch.Tensor, R: torch.Tensor, size: torch.T
     g = (R @ torch.tensor([0.0, 1.0, 0.0], dtype=R.dtype, device=R.device)[..., None])[..., 0]  # world down
     roll = torch.atan2(g[..., 0], g[..., 1])  # radians; 0 for a level camera
     W, H = size.to(box.dtype).unbind(-1)
-    truncated = ((x <= 0.5) | (y <= 0.5) | (x + w >= W - 0.5) | (y + h >= H - 0.5)).to(box.dtype)
+    left, top, right, bottom = border_sides(x, y, w, h, W, H)
+    truncated = (left | top | right | bottom).to(box.dtype)
     return torch.stack([(cx - K[..., 0, 2]) / fx, (cy - K[..., 1, 2]) / fy, 4 * s / fx,
                         w / h.clamp_min(1e-6), elevation, roll, truncated], -1)
 
