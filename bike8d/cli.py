@@ -219,7 +219,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--detector-layout", default="auto", choices=["auto", "yolov8", "yolox", "nms"])
     s.add_argument("--min-score", type=float, default=0.3, help="detector / detections score threshold")
     s.add_argument("--model", default=None, metavar="CKPT_OR_RUN",
-                   help="checkpoint file or run folder (default: the model shipped with bike8d)")
+                   help="checkpoint file, run folder or the name of a model shipped with bike8d: "
+                   "wild (camera-aware, for calibrated cameras: --camera) or default (the default)")
     s.add_argument("--intrinsics", default=None, metavar="FX,FY,CX,CY", help="camera intrinsics, pixels")
     s.add_argument("--fov", type=float, default=None, metavar="DEG", help="horizontal field of view")
     s.add_argument("--camera", default=None, metavar="FILE",
@@ -251,7 +252,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="address to listen on (default: this machine only; any other is warned about)")
     s.add_argument("--port", type=int, default=8000)
     s.add_argument("--model", default=None, metavar="CKPT_OR_RUN",
-                   help="checkpoint file or run folder (default: the model shipped with bike8d)")
+                   help="checkpoint file, run folder or the name of a model shipped with bike8d: "
+                   "wild (camera-aware, for calibrated cameras: --camera) or default (the default)")
     s.add_argument("--data", default=None, metavar="DIR",
                    help="a folder of photos to label: DIR/annotations.json (SPEC §5) is written after "
                    "every change")
@@ -273,7 +275,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.set_defaults(fn=_train)
 
     s = sub.add_parser("evaluate", help="predict a dataset's validation split with a checkpoint and score it")
-    s.add_argument("--checkpoint", required=True, help="checkpoint file or run folder")
+    s.add_argument("--checkpoint", required=True,
+                   help="checkpoint file, run folder or a shipped model's name (default, wild)")
     s.add_argument("--data", required=True, help="dataset folder")
     s.add_argument("--out", required=True, help="output folder")
     s.add_argument("--split", default="val", help="split to evaluate, or 'all' (default: val)")

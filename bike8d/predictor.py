@@ -24,7 +24,7 @@ from bike8d.geometry.crop import box_info, denormalise_crop, edge_context_box, u
 from bike8d.geometry.rotation import euler_xyz_from_matrix, euler_xyz_to_matrix
 from bike8d.kinematics.articulation import heading, heading_deg, repose
 from bike8d.kinematics.pose import ROTATION, TRANSLATION, pose_from_dict, pose_to_dict
-from bike8d.model.checkpoint import default_weights, load_model
+from bike8d.model.checkpoint import load_model, shipped_models, shipped_weights
 
 log = logging.getLogger(__name__)
 cv2.setNumThreads(1)  # OpenCV's spinning thread pool slows torch down badly on few cores (see data/loader.py)
@@ -159,12 +159,14 @@ class Predictor:
         return cls(model, meta, device, **kw)
 
     @classmethod
-    def from_pretrained(cls, device: str | torch.device = "cpu", **kw) -> Predictor:
-        """The default model shipped inside the package (bike8d/weights/, provenance beside it)."""
-        path = default_weights()
+    def from_pretrained(cls, device: str | torch.device = "cpu", *, name: str = "default", **kw) -> Predictor:
+        """A model shipped inside the package (bike8d/weights/NAME.safetensors, provenance beside it):
+        "default", or "wild", the camera-aware one for calibrated cameras (docs/predict.md)."""
+        path = shipped_weights(name)
         if not path.is_file():
-            raise Bike8dError(f"the shipped model {path} is missing (a broken install?): reinstall bike8d "
-                              "or pass a checkpoint (--model / Predictor.from_checkpoint)")
+            known = ", ".join(shipped_models()) or "none"
+            raise Bike8dError(f"the shipped model {path} is missing (shipped: {known}; a broken install?): "
+                              "reinstall bike8d or pass a checkpoint (--model / Predictor.from_checkpoint)")
         return cls.from_checkpoint(path, device, **kw)
 
     def predict(self, image: np.ndarray, boxes, K=None, image_id: int = 0) -> list[dict]:

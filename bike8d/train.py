@@ -39,7 +39,6 @@ from bike8d.losses import REAL_TERMS, LossConfig, compute_losses, total_loss
 from bike8d.model.checkpoint import (
     BEST,
     LAST,
-    default_weights,
     load_optimizer,
     load_weights,
     model_state,
@@ -89,9 +88,9 @@ class TrainConfig:
     frozen_samples: int = 0  # with a frozen crop encoder (model.encoder isnet): draw this many synthetic
     # items once and encode their crops once (OUT/encoded), then train over them; 0: every step anew
     frozen_real_passes: int = 10  # ... and the real set drawn this many times (flips, box kinds)
-    init: str | None = None  # start from this checkpoint's weights: file, run folder or "default" (the
-    # shipped model); fine-tuning. The network config must be the checkpoint's, or differ only in the
-    # crop encoder (ENCODER_KEYS) or camera_aware: then every tensor of the same name and shape is loaded
+    init: str | None = None  # start from this checkpoint's weights: file, run folder or a shipped model's
+    # name ("default", "wild"); fine-tuning. The network config must be the checkpoint's, or differ only in
+    # the crop encoder (ENCODER_KEYS) or camera_aware: then every tensor of the same name and shape is loaded
     checkpoint_every: int = 200  # steps between last.safetensors writes (also at every epoch end)
     val_every: int = 1  # epochs between validations (loss terms, SPEC §7 metrics)
     val_max: int = 0  # samples used by intermediate validations (0: all); the final one uses all
@@ -305,8 +304,8 @@ PERSPECTIVE_KEYS = ("perspective_crop", "perspective_translation", "edge_context
 
 
 def init_weights(net: Bike8dNet, mc: NetworkConfig, path: str) -> None:
-    """Load a checkpoint's weights into a fresh network of the same model config (train.init; "default":
-    the model shipped in the package). A config that differs only in ENCODER_KEYS (another crop encoder)
+    """Load a checkpoint's weights into a fresh network of the same model config (train.init; a shipped
+    model by its name: checkpoint.resolve). A config that differs only in ENCODER_KEYS (another crop encoder)
     loads every tensor whose name and shape match, and says how many did not (a new crop encoder: the
     weights reading its maps start fresh). Where the checkpoint's crop encoder is kept whole and maps are
     added after its own (conv -> conv+isnet), a weight reading more input channels gets the checkpoint's
@@ -315,7 +314,7 @@ def init_weights(net: Bike8dNet, mc: NetworkConfig, path: str) -> None:
     differs): the encoders, Dec_2DK and every head but Dec_T's output layer are loaded, and L_K / L_T get
     the checkpoint's weights on the latent vector and their own initial ones on the box numbers (CLIFF's
     four against the view numbers)."""
-    tensors, meta = read_checkpoint(default_weights() if path == "default" else path)
+    tensors, meta = read_checkpoint(path)  # a shipped model by its name too ("default")
     saved = config_from_dict(meta["config"], f"train.init {path}").model
     diff = network_differences(to_dict(mc), to_dict(saved))  # the test-time fit may differ
     if [k for k in diff if k not in (*ENCODER_KEYS, CAMERA_KEY, *PERSPECTIVE_KEYS)]:

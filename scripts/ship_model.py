@@ -1,16 +1,22 @@
 #!/usr/bin/env python3
-"""Ship a trained run as the package's default model: weights only, with its provenance beside it.
+"""Ship a trained model in the package: weights only, with its provenance beside it.
 
     python scripts/ship_model.py RUN --data-command "bike8d synth ..." --train-command "bike8d train ..." \
-        --commit SHA [--real-benchmark metrics.json] [--set model.fit_KEY=VALUE ...]
-    python scripts/ship_model.py --reship --set model.fit_KEY=VALUE ... --metrics EVAL/metrics.json \
-        --real-benchmark metrics.json --why "..."
+        --commit SHA [--name NAME] [--half] [--real-benchmark metrics.json] [--set model.fit_KEY=VALUE ...]
+    python scripts/ship_model.py CKPT --metrics EVAL/metrics.json [--metrics-random EVAL/metrics.json \
+        --random-data-command "bike8d synth ..."] ...
+    python scripts/ship_model.py --reship [--name NAME] --set model.fit_KEY=VALUE ... \
+        --metrics EVAL/metrics.json --real-benchmark metrics.json --why "..."
 
-Writes bike8d/weights/default.safetensors (the run's best checkpoint without optimizer state or RNG, so
-it is small and rebuilds its network from its own config) and bike8d/weights/default.json: the commands
-that made it, the commit they ran at, the training time and samples, and the validation metrics.
+Writes bike8d/weights/NAME.safetensors (NAME "default" unless given: the model `bike8d predict` uses
+without --model; another name is chosen with `--model NAME`) and NAME.json beside it. The weights file is
+the run's best checkpoint (or the checkpoint file CKPT, e.g. a blend of two runs) without optimizer state
+or RNG, so it is small and rebuilds its network from its own config; `--half` stores its weights in
+float16 (half the bytes; read back as float32). NAME.json holds the commands that made it, the commit
+they ran at, the training time and samples (a run folder's), and the validation metrics (the run's own,
+or `--metrics`: a `bike8d evaluate` metrics.json; `--metrics-random` one on random cameras).
 `--set model.fit_*=V` changes the shipped config's test-time fit (not the weights). `--reship` applies
-such a change to the model already shipped: same weights and training provenance, the change recorded
+such a change to a model already shipped: same weights and training provenance, the change recorded
 under "inference_changes" with its reason, the validation (`bike8d evaluate` metrics.json, measured
 with the change) and real-photo numbers replaced.
 """
@@ -23,9 +29,11 @@ import json
 import os
 from pathlib import Path
 
+import torch
+
 from bike8d.atomic import write_json_atomic
 from bike8d.evaluate import inference_overrides
-from bike8d.model.checkpoint import default_weights, load_model, model_config, resolve, save_checkpoint
+from bike8d.model.checkpoint import load_model, model_config, resolve, save_checkpoint, shipped_weights
 from bike8d.model.config import to_dict
 
 VALIDATION_KEYS = ("n", "mae", "mae_sym", "add", "ar3d", "recall")
@@ -39,18 +47,28 @@ def shipped_config(meta: dict, items: list[str]) -> dict:
     return config
 
 
-def write(model, meta: dict, config: dict, prov: dict) -> None:
-    """`model` (with its checkpoint's metadata) as the default weights, under `config`, and `prov`."""
-    dest = default_weights()
-    save_checkpoint(dest, model, config, state=meta.get("state"))
-    prov.update(weights=dest.name, bytes=os.path.getsize(dest), config=config)
+def validation(metrics_file: str | os.PathLike, **extra) -> dict:
+    """The numbers of a `bike8d evaluate` (or training) metrics.json that the provenance records."""
+    metrics = json.loads(Path(metrics_file).read_text())
+    return {"split": "val of the data above", **extra, **{k: metrics.get(k) for k in VALIDATION_KEYS}}
+
+
+def write(name: str, model, meta: dict, config: dict, prov: dict, half: bool = False) -> None:
+    """`model` (with its checkpoint's metadata) as the shipped model `name`, under `config`, and `prov`."""
+    dest = shipped_weights(name)
+    save_checkpoint(dest, model, config, state=meta.get("state"), dtype=torch.float16 if half else None)
+    prov.update(weights=dest.name, bytes=os.path.getsize(dest),
+                weights_dtype="float16" if half else "float32", config=config)
     write_json_atomic(dest.with_suffix(".json"), prov, indent=1)
     print(f"wrote {dest} ({prov['bytes'] / 1e6:.1f} MB) and {dest.with_suffix('.json')}")
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("run", nargs="?", help="a `bike8d train --out` folder")
+    ap.add_argument("run", nargs="?",
+                    help="a `bike8d train --out` folder, or a checkpoint file (with --metrics)")
+    ap.add_argument("--name", default="default", help="the shipped model's name (default: default)")
+    ap.add_argument("--half", action="store_true", help="store the weights in float16")
     ap.add_argument("--data-command")
     ap.add_argument("--train-command")
     ap.add_argument("--commit", help="the commit the training ran at")
@@ -58,7 +76,10 @@ def main() -> None:
     ap.add_argument("--set", action="append", default=[], metavar="model.fit_KEY=VALUE",
                     help="change the shipped config's test-time fit (repeatable)")
     ap.add_argument("--reship", action="store_true", help="apply --set to the model already shipped")
-    ap.add_argument("--metrics", help="with --reship: `bike8d evaluate` metrics.json measured with it")
+    ap.add_argument("--metrics", help="`bike8d evaluate` metrics.json of the model as shipped (paper camera; "
+                    "with --reship measured with the change); a run folder's own by default")
+    ap.add_argument("--metrics-random", help="`bike8d evaluate` metrics.json on random cameras, to record")
+    ap.add_argument("--random-data-command", help="the `bike8d synth` command of --metrics-random's set")
     ap.add_argument("--why", help="with --reship: the reason, recorded beside the change")
     ap.add_argument("--backgrounds", default="procedural",
                     help="with --reship: the `bike8d evaluate --backgrounds` of --metrics")
@@ -67,36 +88,40 @@ def main() -> None:
     if args.reship:
         if args.run or not (args.set and args.metrics and args.real_benchmark and args.why):
             ap.error("--reship takes no RUN and needs --set, --metrics, --real-benchmark and --why")
-        ckpt = default_weights()
+        ckpt = shipped_weights(args.name)
         model, meta = load_model(ckpt)
         prov = json.loads(ckpt.with_suffix(".json").read_text())
-        metrics = json.loads(Path(args.metrics).read_text())
         prov["inference_changes"] = [*prov.get("inference_changes", []),
                                      {"made": today, "set": args.set, "why": args.why}]
-        prov["validation"] = {"split": "val of the data above", "backgrounds": args.backgrounds,
-                              **{k: metrics.get(k) for k in VALIDATION_KEYS}}
+        prov["validation"] = validation(args.metrics, backgrounds=args.backgrounds)
+        if args.metrics_random:
+            prov["validation_random_cameras"] = validation(args.metrics_random, backgrounds=args.backgrounds)
         prov["real_photos"] = json.loads(Path(args.real_benchmark).read_text())
-        write(model, meta, shipped_config(meta, args.set), prov)
+        half = prov.get("weights_dtype") == "float16"  # stored as it was
+        write(args.name, model, meta, shipped_config(meta, args.set), prov, half)
         return
     if not (args.run and args.data_command and args.train_command and args.commit):
         ap.error("RUN, --data-command, --train-command and --commit are required")
     run = Path(args.run)
+    if not run.is_dir() and not args.metrics:
+        ap.error(f"{run} is a checkpoint file, not a run folder: give its --metrics (bike8d evaluate)")
     model, meta = load_model(resolve(run))
-    metrics = json.loads((run / "metrics.json").read_text())
-    summary = json.loads((run / "train_summary.json").read_text())
-    prov = {
-        "made": today,
-        "commit": args.commit,
-        "data_command": args.data_command,
-        "train_command": args.train_command,
-        "training": {k: summary[k] for k in ("steps", "epochs", "train_seconds", "samples")},
-        "validation": {"split": "val of the data above", **{k: metrics.get(k) for k in VALIDATION_KEYS}},
-    }
+    prov = {"made": today, "commit": args.commit, "data_command": args.data_command,
+            "train_command": args.train_command}
+    if run.is_dir():
+        summary = json.loads((run / "train_summary.json").read_text())
+        prov["training"] = {k: summary[k] for k in ("steps", "epochs", "train_seconds", "samples")}
+    prov["validation"] = validation(args.metrics or run / "metrics.json",
+                                    **({"backgrounds": args.backgrounds} if args.metrics else {}))
+    if args.metrics_random:
+        prov["validation_random_cameras"] = validation(args.metrics_random, split="all",
+                                                       data_command=args.random_data_command,
+                                                       backgrounds=args.backgrounds)
     if args.set:
         prov["inference_changes"] = [{"made": today, "set": args.set, "why": "set when shipped"}]
     if args.real_benchmark:
         prov["real_photos"] = json.loads(Path(args.real_benchmark).read_text())
-    write(model, meta, shipped_config(meta, args.set), prov)
+    write(args.name, model, meta, shipped_config(meta, args.set), prov, args.half)
 
 
 if __name__ == "__main__":

@@ -1,5 +1,6 @@
-"""scripts/ship_model.py --reship: the shipped model's test-time fit changed, its weights and training
-provenance kept, the change and the new measurements recorded."""
+"""scripts/ship_model.py: a checkpoint file shipped under a name, in float16; --reship: the shipped model's
+test-time fit changed, its weights and training provenance kept, the change and the new measurements
+recorded."""
 
 import importlib.util
 import json
@@ -25,7 +26,7 @@ def shipped(tmp_path, monkeypatch):
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
     dest = tmp_path / "default.safetensors"
-    monkeypatch.setattr(mod, "default_weights", lambda: dest)
+    monkeypatch.setattr(mod, "shipped_weights", lambda name: tmp_path / f"{name}.safetensors")
     torch.manual_seed(0)
     net = build_network(update(NetworkConfig(), TINY_MODEL, "test"), torch.tensor(BASE_KEYPOINTS))
     config = {"model": dict(TINY_MODEL), "train": {"epochs": 2}}
@@ -38,14 +39,54 @@ def shipped(tmp_path, monkeypatch):
     return mod, tmp_path
 
 
-def reship(mod, tmp, *extra):
-    argv = ["ship_model.py", "--reship", "--metrics", str(tmp / "metrics.json"),
-            "--real-benchmark", str(tmp / "real.json"), *extra]
-    old, sys.argv = sys.argv, argv
+def run(mod, *argv):
+    old, sys.argv = sys.argv, ["ship_model.py", *argv]
     try:
         mod.main()
     finally:
         sys.argv = old
+
+
+def reship(mod, tmp, *extra):
+    run(mod, "--reship", "--metrics", str(tmp / "metrics.json"), "--real-benchmark", str(tmp / "real.json"),
+        *extra)
+
+
+def test_a_checkpoint_file_shipped_by_name_in_half_precision(shipped):
+    mod, tmp = shipped
+    src = tmp / "blend.safetensors"
+    (tmp / "default.safetensors").rename(src)
+    (tmp / "rand.json").write_text(json.dumps({"n": 5, "mae": {"theta_y": 6.0}}))
+    with pytest.raises(SystemExit):  # a file has no run's metrics.json: they must be given
+        run(mod, str(src), "--name", "wild", "--data-command", "bike8d synth ...", "--train-command", "...",
+            "--commit", "b" * 40)
+    run(mod, str(src), "--name", "wild", "--half", "--data-command", "bike8d synth ...", "--train-command",
+        "bike8d train ...", "--commit", "b" * 40, "--metrics", str(tmp / "metrics.json"), "--metrics-random",
+        str(tmp / "rand.json"), "--random-data-command", "bike8d synth --camera random", "--set",
+        "model.fit_flip=true")
+    dest = tmp / "wild.safetensors"
+    from safetensors.torch import load_file
+
+    stored, original = load_file(str(dest)), load_file(str(src))
+    assert all(v.dtype == torch.float16 for k, v in stored.items() if original[k].is_floating_point())
+    assert dest.stat().st_size < 0.6 * src.stat().st_size
+    tensors, meta = read_checkpoint(dest)  # read back as float32, the float16 rounding of the original
+    for k, v in tensors.items():
+        assert v.dtype == original[k].dtype
+        if v.is_floating_point():
+            assert torch.equal(v, original[k].half().float())
+    assert meta["config"]["model"]["fit_flip"] is True
+    prov = json.loads((tmp / "wild.json").read_text())
+    assert prov["weights_dtype"] == "float16" and prov["bytes"] == dest.stat().st_size
+    assert prov["validation"]["mae"] == {"theta_y": 16.5}
+    assert prov["validation_random_cameras"]["mae"] == {"theta_y": 6.0}
+    assert prov["validation_random_cameras"]["split"] == "all" and "training" not in prov
+    assert prov["validation_random_cameras"]["data_command"] == "bike8d synth --camera random"
+    # a fit change later keeps the weights as they are stored
+    reship(mod, tmp, "--name", "wild", "--set", "model.fit_flip=false", "--why", "speed")
+    assert load_file(str(dest)).keys() == stored.keys()
+    assert all(torch.equal(v, stored[k]) for k, v in load_file(str(dest)).items())
+    assert read_checkpoint(dest)[1]["config"]["model"]["fit_flip"] is False
 
 
 def test_reship_changes_the_fit_and_keeps_weights_and_provenance(shipped):

@@ -1,5 +1,6 @@
-"""The model shipped in the package: it loads with no training and no download, its provenance is
-complete, and it predicts frames it never saw (rendered here with a seed the training data did not use)."""
+"""The models shipped in the package: they load with no training and no download, their provenance is
+complete, and they predict frames they never saw (rendered here with a seed the training data did not
+use): the default on the paper's camera, the camera-aware `wild` through random cameras."""
 
 import json
 
@@ -9,13 +10,14 @@ import pytest
 from bike8d.cli import main
 from bike8d.data.coco import load_dataset
 from bike8d.data.composite import alpha_blend, procedural_background
-from bike8d.geometry.camera import project
+from bike8d.geometry.camera import Camera, project
 from bike8d.kinematics.pose import T_X, T_Z, THETA_Y, wrap_deg
-from bike8d.model.checkpoint import default_weights, read_checkpoint
+from bike8d.model.checkpoint import default_weights, read_checkpoint, shipped_weights
 from bike8d.predictor import Predictor
 
 HELD_OUT_SEED = 90210  # the shipped model trained on seed 11 (default.json: data_command)
 FRAMES = 12
+RANDOM_FRAMES = 16
 
 
 def test_weights_and_provenance():
@@ -78,3 +80,57 @@ def test_predicts_held_out_renders(held_out):
     assert np.median(tz) < 0.5, tz
     assert np.median(tx) < 0.06, tx
     assert np.median(kp) < 0.04, np.median(kp)
+
+
+@pytest.fixture(scope="module")
+def held_out_random(tmp_path_factory):
+    """Frames through random cameras (docs/data.md), a seed no training or validation set used."""
+    out = tmp_path_factory.mktemp("held_out_random")
+    argv = ["synth", "--out", str(out), "--num", str(RANDOM_FRAMES), "--seed", str(HELD_OUT_SEED + 1),
+            "--camera", "random", "--rider-fraction", "0.3"]
+    assert main(argv) == 0
+    return load_dataset(str(out))
+
+
+def _errors_through_each_camera(pred, samples):
+    """Median |yaw error| (deg) and median |t_z error| / distance of `pred` on samples, each image read
+    with its own camera {K, C, R}."""
+    from PIL import Image
+
+    rng = np.random.default_rng(0)
+    items = []
+    for s in samples:
+        rgba = np.asarray(Image.open(s.file_name).convert("RGBA"))
+        rgb = alpha_blend(rgba, procedural_background(rng, s.width, s.height))
+        items.append((rgb, [s.bbox], Camera(K=s.K, C=s.C, R=s.R, width=s.width, height=s.height), s.image_id))
+    preds = [r[0] for r in pred.predict_many(items)]
+    yaw = [abs(float(wrap_deg(p["pose8d"]["theta_y"] - s.pose8d[THETA_Y]))) for p, s in zip(preds, samples)]
+    tz = [abs(p["pose8d"]["t_z"] - s.pose8d[T_Z]) / np.linalg.norm(s.pose8d[T_X:T_Z + 1] - s.C)
+          for p, s in zip(preds, samples)]
+    return float(np.median(yaw)), float(np.median(tz))
+
+
+def test_the_camera_aware_model_is_shipped_and_reads_any_camera(held_out_random):
+    path = shipped_weights("wild")
+    assert path.is_file() and path.stat().st_size < 10e6  # float16
+    prov = json.loads(path.with_suffix(".json").read_text())
+    _, meta = read_checkpoint(path)
+    assert prov["config"] == meta["config"] and prov["bytes"] == path.stat().st_size
+    assert prov["weights_dtype"] == "float16" and len(prov["commit"]) == 40
+    assert "--camera random" in prov["data_command"] and "--camera random" in prov[
+        "validation_random_cameras"]["data_command"]
+    assert meta["config"]["model"]["camera_aware"] and meta["config"]["model"]["fit_flip"]
+    wild, default = Predictor.from_pretrained(name="wild"), Predictor.from_pretrained()
+    yaw, tz = _errors_through_each_camera(wild, held_out_random.samples)
+    yaw0, tz0 = _errors_through_each_camera(default, held_out_random.samples)
+    # When shipped (these frames): wild medians 2.5 deg, 2.4 % of the distance; the fixed-camera default
+    # 22 deg, 26 %. Trivial predictor (domain centres): yaw ~90 deg.
+    assert yaw < 8 and tz < 0.06, (yaw, tz)
+    assert yaw < yaw0 / 2 and tz < tz0 / 2, (yaw, yaw0, tz, tz0)
+
+
+def test_an_unknown_shipped_name_is_refused_with_the_known_ones():
+    from bike8d.errors import Bike8dError
+
+    with pytest.raises(Bike8dError, match=r"nope.safetensors is missing \(shipped: default, wild"):
+        Predictor.from_pretrained(name="nope")

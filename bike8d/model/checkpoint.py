@@ -23,13 +23,25 @@ from bike8d.model.network import Bike8dNet, NetworkConfig, build_network
 
 FORMAT = "bike8d-checkpoint-1"
 BEST, LAST = "best.safetensors", "last.safetensors"
-WEIGHTS_DIR = Path(__file__).resolve().parent.parent / "weights"  # the shipped default model
+HALF = (torch.float16, torch.bfloat16)  # weights stored so are read back as float32
+WEIGHTS_DIR = Path(__file__).resolve().parent.parent / "weights"  # the models shipped in the package
 DEFAULT_WEIGHTS = "default.safetensors"
 
 
 def default_weights() -> Path:
     """The default model shipped in the package (weights only; provenance in default.json beside it)."""
     return WEIGHTS_DIR / DEFAULT_WEIGHTS
+
+
+def shipped_models() -> list[str]:
+    """The names of the models shipped in the package ("default", "wild", ...): NAME.safetensors in
+    bike8d/weights/, NAME.json its provenance."""
+    return sorted(p.stem for p in WEIGHTS_DIR.glob("*.safetensors"))
+
+
+def shipped_weights(name: str) -> Path:
+    """The weights file of the shipped model `name`."""
+    return WEIGHTS_DIR / f"{name}.safetensors"
 
 
 def save_checkpoint(
@@ -40,12 +52,16 @@ def save_checkpoint(
     optimizer=None,
     state: dict | None = None,
     rng: bool = False,
+    dtype: torch.dtype | None = None,
 ) -> None:
-    """Write model weights (+ optimizer state, RNG, counters) to `path` atomically."""
+    """Write model weights (+ optimizer state, RNG, counters) to `path` atomically. dtype: store the
+    floating-point weights so (torch.float16 halves a shipped file; read_checkpoint reads them back as
+    float32); None: as they are."""
     path = Path(path)
     frozen = model.frozen_prefixes()
+    cast = (lambda v: v.to(dtype) if dtype is not None and v.is_floating_point() else v)
     tensors = {
-        f"model.{k}": v.detach().cpu().contiguous()
+        f"model.{k}": cast(v.detach().cpu()).contiguous()
         for k, v in model.state_dict().items()
         if not k.startswith(frozen)
     }
@@ -76,15 +92,18 @@ def _write(path, tensors: dict, config: dict, kappa_mu: list, state: dict, extra
 
 
 def resolve(path: str | os.PathLike) -> Path:
-    """A checkpoint file, or a run folder (-> its best checkpoint, else its last)."""
+    """A checkpoint file, a run folder (-> its best checkpoint, else its last), or the name of a shipped
+    model (shipped_models) where no such file or folder exists."""
     p = Path(path)
+    if not p.exists() and str(path) in shipped_models():
+        return shipped_weights(str(path))
     if p.is_dir():
         for name in (BEST, LAST):
             if (p / name).is_file():
                 return p / name
         raise Bike8dError(f"run folder {p} has no {BEST} or {LAST}")
     if not p.is_file():
-        raise Bike8dError(f"checkpoint {p} not found")
+        raise Bike8dError(f"checkpoint {p} not found (nor a shipped model: {', '.join(shipped_models())})")
     return p
 
 
@@ -92,7 +111,7 @@ def read_checkpoint(path: str | os.PathLike) -> tuple[dict[str, torch.Tensor], d
     """-> (tensors, metadata with JSON fields decoded)."""
     p = resolve(path)
     try:
-        tensors = load_file(str(p))
+        tensors = {k: v.float() if v.dtype in HALF else v for k, v in load_file(str(p)).items()}
         with safe_open(str(p), "pt") as f:
             meta = dict(f.metadata() or {})
     except (SafetensorError, OSError) as e:

@@ -110,6 +110,21 @@ def test_run_folder_resolution_and_bad_files(tmp_path):
         read_checkpoint(bad)
 
 
+def test_shipped_models_by_name_unless_a_path_of_that_name_exists(tmp_path, monkeypatch):
+    from bike8d.model.checkpoint import default_weights, resolve, shipped_models, shipped_weights
+
+    assert "default" in shipped_models() and resolve("default") == default_weights()
+    assert all(resolve(n) == shipped_weights(n) and shipped_weights(n).is_file() for n in shipped_models())
+    monkeypatch.chdir(tmp_path)
+    torch.manual_seed(0)
+    (tmp_path / "default").mkdir()
+    own = tmp_path / "default" / "best.safetensors"
+    save_checkpoint(own, build_network(tiny(), KMU), {"model": TINY_MODEL})
+    assert resolve("default").resolve() == own  # the user's own folder first
+    with pytest.raises(Bike8dError, match="nor a shipped model: default"):
+        resolve("no_such_model")
+
+
 def test_unknown_encoder_and_config_key():
     with pytest.raises(Bike8dError, match="unknown encoder 'resnet'.*conv.*sam_vit_b"):
         build_network(tiny(encoder="resnet"))
