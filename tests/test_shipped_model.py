@@ -134,3 +134,22 @@ def test_an_unknown_shipped_name_is_refused_with_the_known_ones():
 
     with pytest.raises(Bike8dError, match=r"nope.safetensors is missing \(shipped: default, wild"):
         Predictor.from_pretrained(name="nope")
+
+
+def test_the_two_models_picture(held_out_random, tmp_path):
+    """scripts/camera_models.py (docs/camera-models.jpg): one row a frame, the two models side by side."""
+    import importlib.util
+    from pathlib import Path
+
+    from PIL import Image
+
+    path = Path(__file__).resolve().parent.parent / "scripts" / "camera_models.py"
+    spec = importlib.util.spec_from_file_location("camera_models", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    root, out = held_out_random.root, tmp_path / "pic.jpg"
+    mod.main(["--data", root, "--out", str(out), "--rows", "2", "--elevation", "-90", "--min-width", "10"])
+    w, h = Image.open(out).size
+    assert (w, h) in ((2 * mod.HEIGHT, 2 * mod.HEIGHT), (2 * mod.HEIGHT, mod.HEIGHT))
+    with pytest.raises(SystemExit, match="no frame"):
+        mod.main(["--data", root, "--out", str(tmp_path / "none.jpg"), "--elevation", "89"])
