@@ -17,16 +17,18 @@
 #       --set train.init=CPU_MODEL --set train.epochs=6 --set train.lr=5e-4 --set train.warmup_steps=200
 # Stages 1-4 and recipe C were measured with the affine crop and loss.con_to all: add --set
 # model.perspective_crop=false --set model.perspective_translation=false --set loss.con_to=all to
-# reproduce them. The measured best (docs/results.md, "Cut-off keypoints, random cameras only, and a
-# soup"): recipe C with this file and --set loss.con_to=all, then two second stages with this file as it
-# is, one on a set with 60 % random cameras and one on random cameras only, then their average in weight
-# space,
+# reproduce them. The measured best, shipped as `wild` (bike8d/weights/wild.json; docs/results.md, "Cut-off
+# keypoints, random cameras only, and a soup" and "Shipped as wild"): recipe C with this file and --set
+# loss.con_to=all, then three second stages with this file as it is, one on a set with 60 % random cameras
+# and two on random cameras only, then their average in weight space (a third each),
 #   bike8d synth --out MIX43 --camera random --random-camera-fraction 0.6 --rider-fraction 0.4 --num 10000 --seed 43
 #   bike8d synth --out MIX45 --camera random --random-camera-fraction 1.0 --rider-fraction 0.4 --num 10000 --seed 45
+#   bike8d synth --out MIX46 --camera random --random-camera-fraction 1.0 --rider-fraction 0.4 --num 10000 --seed 46
 #   OMP_NUM_THREADS=2 bike8d train --config configs/wild.yaml --data MIX43 --out runs/wildP3 \
 #       --set train.init=runs/wildC --set train.epochs=5 --set train.lr=3e-4 --set train.warmup_steps=100
-#   (the same with --data MIX45 --out runs/wildP3r)
-#   python scripts/blend_models.py runs/wildP3 runs/wildP3r --weight 0.5 --out wild.safetensors
+#   (the same with --data MIX45 --out runs/wildP3r, and with --data MIX46 --out runs/wildP3r2)
+#   python scripts/blend_models.py runs/wildP3 runs/wildP3r --weight 0.5 --out soup2.safetensors
+#   python scripts/blend_models.py soup2.safetensors runs/wildP3r2 --weight 0.333333333 --out wild.safetensors
 model:
   encoder: conv
   crop_size: 192             # I_b side, px (paper 512)

@@ -123,7 +123,7 @@ def test_the_camera_aware_model_is_shipped_and_reads_any_camera(held_out_random)
     wild, default = Predictor.from_pretrained(name="wild"), Predictor.from_pretrained()
     yaw, tz = _errors_through_each_camera(wild, held_out_random.samples)
     yaw0, tz0 = _errors_through_each_camera(default, held_out_random.samples)
-    # When shipped (these frames): wild medians 2.5 deg, 2.4 % of the distance; the fixed-camera default
+    # When shipped (these frames): wild medians 2.6 deg, 2.2 % of the distance; the fixed-camera default
     # 22 deg, 26 %. Trivial predictor (domain centres): yaw ~90 deg.
     assert yaw < 8 and tz < 0.06, (yaw, tz)
     assert yaw < yaw0 / 2 and tz < tz0 / 2, (yaw, yaw0, tz, tz0)
