@@ -291,6 +291,12 @@ def build_parser() -> argparse.ArgumentParser:
     )
     s.add_argument("--fit-profile", choices=("model", "photo"), default="model",  # photos.profiles.PROFILES
                    help="the test-time fit settings of `bike8d predict --fit-profile` (before --set)")
+    s.add_argument("--box-kind", choices=("cyclist", "bicycle", "either"), default="cyclist",
+                   help="the box each sample is read with: bicycle and rider (bbox, the default), the "
+                   "bicycle alone (bbox_bicycle, a COCO detector's), or either, one of the two per sample")
+    s.add_argument("--box-noise", type=float, default=0.0, metavar="X",
+                   help="detector-like jitter of that box (1: scale +-15 %%, centre +-10 %% of the side, "
+                   "aspect; rendered sets only; seeded per sample)")
     s.add_argument(
         "--backgrounds", default="checkpoint", metavar="checkpoint|procedural|DIR",
         help="behind the renders: the checkpoint's train.backgrounds photos (default; procedural scenes when "

@@ -23,9 +23,15 @@ EVAL_SEED = 1_000_003  # validation backgrounds: seed = EVAL_SEED + sample index
 
 
 def eval_dataset(
-    samples, root: str, model_cfg, backgrounds: str | None, synthetic: bool, background_scale: float = 1.0
+    samples, root: str, model_cfg, backgrounds: str | None, synthetic: bool, background_scale: float = 1.0,
+    box_kind: str = "cyclist", box_noise: float = 0.0,
 ):
-    """The deterministic evaluation view of samples (fixed backgrounds, no augmentation or flip)."""
+    """The deterministic evaluation view of samples (fixed backgrounds, no augmentation or flip). box_kind:
+    the box each sample is read with ("cyclist": bbox, "bicycle": bbox_bicycle, "either": one of the two
+    per sample); box_noise: detector-like jitter of it (data.loader.jitter_box; synthetic sets only). The
+    draws are seeded per sample, like the backgrounds."""
+    if box_noise and not synthetic:
+        raise Bike8dError(f"--box-noise {box_noise}: only for rendered sets (a real set's boxes are its own)")
     if synthetic:
         return SyntheticDataset(
             samples,
@@ -37,9 +43,12 @@ def eval_dataset(
             background_scale=background_scale,
             perspective=model_cfg.perspective_crop,
             edge_context=model_cfg.edge_context,
+            box_kind=box_kind,
+            box_noise=box_noise,
         )
     return RealDataset(samples, root, model_cfg.crop_size, model_cfg.image_size, flip_p=0.0,
-                       perspective=model_cfg.perspective_crop, edge_context=model_cfg.edge_context)
+                       box_kind=box_kind, perspective=model_cfg.perspective_crop,
+                       edge_context=model_cfg.edge_context)
 
 
 @torch.inference_mode()
@@ -72,7 +81,7 @@ def predict(
         # the flip test reads the mirrored crop too; the losses stay those of the input as it is
         out, fitted = model.read(crop, image, batch["box_info"], cams, batch["box"], model.cfg.fit_flip)
         samples = [dataset.samples[int(i)] for i in batch["index"]]
-        new = to_predictions(fitted, [s.bbox for s in samples], [s.image_id for s in samples],
+        new = to_predictions(fitted, batch["given_box"].cpu().numpy(), [s.image_id for s in samples],
                              model.cfg.crop_size,
                              batch["K"].double().cpu().numpy() if model.cfg.perspective_crop else None,
                              batch["box"].double().cpu().numpy())  # the crops' boxes (model.edge_context)
@@ -137,6 +146,8 @@ def evaluate_checkpoint(
     overrides: list[str] = (),
     backgrounds: str = "checkpoint",
     fit_profile: str = "model",
+    box_kind: str = "cyclist",
+    box_noise: float = 0.0,
 ) -> dict:
     """Predict `split` ("all": every sample) of dataset `data` with `checkpoint` (file or run folder); write
     OUT/predictions.json
@@ -145,7 +156,8 @@ def evaluate_checkpoint(
     `backgrounds` behind the renders: "checkpoint" (its train.backgrounds photos, else procedural scenes),
     "procedural" (the same scenes for every checkpoint), or a folder of photos; seeded per sample.
     `fit_profile`: photos.profiles' model.fit_* settings first (the samples keep their own cameras), then
-    `overrides`. Returns the metrics."""
+    `overrides`. `box_kind`, `box_noise`: the boxes the samples are read with (eval_dataset; recorded in
+    metrics.json as "boxes"). Returns the metrics."""
     from bike8d.photos import profiles
 
     model, meta = load_model(checkpoint, device)
@@ -166,11 +178,14 @@ def evaluate_checkpoint(
         folder,
         synthetic,
         train_cfg.get("background_scale", 1.0),
+        box_kind,
+        box_noise,
     )
     preds, _ = predict(model, dataset, device=device)
     from bike8d.metrics import compute_metrics
 
     metrics = compute_metrics(ground_truth(data), preds, split)
+    metrics["boxes"] = {"kind": box_kind, "noise": box_noise}
     write_json_atomic(Path(out) / "predictions.json", preds)
     write_json_atomic(Path(out) / "metrics.json", metrics)
     log.info("evaluated %d samples of %s (%s) with %s -> %s", len(preds), data, split, meta["path"], out)
@@ -187,7 +202,8 @@ def parse_fit(text: str | None) -> list[str] | None:
 def evaluate_from_cli(args) -> None:
     m = evaluate_checkpoint(
         args.checkpoint, args.data, args.out, split=args.split, fit=parse_fit(args.fit), overrides=args.set,
-        backgrounds=args.backgrounds, fit_profile=args.fit_profile,
+        backgrounds=args.backgrounds, fit_profile=args.fit_profile, box_kind=args.box_kind,
+        box_noise=args.box_noise,
     )
     mae = m.get("mae", {})
     print(f"n={m.get('n')} " + " ".join(f"{k}={v:.3g}" for k, v in mae.items() if isinstance(v, float)))

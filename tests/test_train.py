@@ -588,3 +588,39 @@ def test_perspective_crop_needs_the_camera_aware_network():
     cfg = load_config(None, ["model.camera_aware=true", "model.perspective_translation=true"])
     with pytest.raises(Bike8dError, match="model.perspective_translation: needs model.perspective_crop"):
         build_network(cfg.model, torch.zeros(11, 3))
+
+
+def test_evaluate_box_kind_and_noise(full_run, sets, tmp_path):
+    """--box-kind / --box-noise: each sample read with its bicycle box, or a jittered one (seeded per
+    sample: the same twice); the default is the cyclist box as before; noise refused on real sets."""
+    import shutil
+
+    from bike8d.data.coco import load_dataset
+
+    src, real = sets
+    run, _, _ = full_run
+    synth = tmp_path / "with_bicycle_boxes"  # the toy set with a bicycle box below each box's top 30 %
+    shutil.copytree(src, synth)
+    gt = json.loads((synth / "annotations.json").read_text())
+    for a in gt["annotations"]:
+        x, y, w, h = a["bbox"]
+        a["bbox_bicycle"] = [x + 1, y + 0.3 * h, w - 2, 0.7 * h]
+    (synth / "annotations.json").write_text(json.dumps(gt))
+
+    def run_eval(name, **kw):
+        m = evaluate_checkpoint(run, synth, tmp_path / name, split="all", backgrounds="procedural", **kw)
+        return m, {p["image_id"]: p for p in json.loads((tmp_path / name / "predictions.json").read_text())}
+
+    samples = {s.image_id: s for s in load_dataset(str(synth)).samples}
+    m, cyc = run_eval("cyclist")
+    assert m["boxes"] == {"kind": "cyclist", "noise": 0.0}
+    assert all(np.allclose(p["bbox"], samples[i].bbox) for i, p in cyc.items())
+    m, bic = run_eval("bicycle", box_kind="bicycle")
+    assert m["boxes"]["kind"] == "bicycle" and m["n"] == len(cyc)
+    assert all(np.allclose(p["bbox"], samples[i].bbox_bicycle) for i, p in bic.items())
+    assert all(bic[i]["pose8d"] != cyc[i]["pose8d"] for i in bic)  # another crop, another answer
+    _, a = run_eval("noise_a", box_noise=1.0)
+    _, b = run_eval("noise_b", box_noise=1.0)
+    assert a == b and all(not np.allclose(p["bbox"], samples[i].bbox) for i, p in a.items())
+    with pytest.raises(Bike8dError, match="--box-noise"):
+        evaluate_checkpoint(run, real, tmp_path / "real", split="all", box_noise=1.0)

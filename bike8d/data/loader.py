@@ -4,7 +4,9 @@ Items are dicts of tensors (collated by torch's default collate):
     crop (3, S, S) uint8        the crop I_b (SPEC §4) of the composited image
     image (3, F, F) uint8       the full image I resized to F x F for the translation branch
     box_info (4,)               CLIFF box numbers (geometry.box_info)
-    box (4,)                    the box [x, y, w, h] on the image, pixels
+    box (4,)                    the box [x, y, w, h] on the image the crop is cut from, pixels
+    given_box (4,) float64      the box as a detector would give it: the same, or the box before
+                                model.edge_context grew it (what a prediction's bbox reports)
     kp2d (11, 2), vis (11,)     keypoints in normalised crop coordinates and their visibility
     K (3, 3), C (3,), R (3, 3)  camera (R world -> camera, SPEC §1)
     size (2,)                   the image's width and height, pixels
@@ -222,10 +224,11 @@ class SyntheticDataset(torch.utils.data.Dataset):
       a sample; shared with forked DataLoader workers), so no PNG is decoded after the first pass.
     - background_bank: draw this many backgrounds once (seeded) and pick one (randomly mirrored) per
       item, instead of a fresh one each time.
-    Boxes (augment=True only; the issue of detector boxes, docs/training.md): box_kind "cyclist" (bbox),
-    "bicycle" (bbox_bicycle, SPEC §5) or "either" (half and half), and box_noise > 0 jitters the box
-    as a detector would (jitter_box); then the cache keeps a CONTEXT-times larger crop and each item's
-    crop is cut from it (geometry.crop.recrop).
+    Boxes (the issue of detector boxes, docs/training.md; validation items too where asked, as `bike8d
+    evaluate --box-kind/--box-noise` does): box_kind "cyclist" (bbox), "bicycle" (bbox_bicycle, SPEC §5)
+    or "either" (half and half), and box_noise > 0 jitters the box as a detector would (jitter_box);
+    then the cache keeps a CONTEXT-times larger crop and each item's crop is cut from it
+    (geometry.crop.recrop).
     perspective: every crop is P_b's (geometry.crop: a camera-aware network's model.perspective_crop),
     its keypoints, its re-crops from the cached context crop and its background's alike.
     amodal: the keypoints the image cuts off get 2D targets where they fall in the crop (amodal_keypoints).
@@ -272,8 +275,8 @@ class SyntheticDataset(torch.utils.data.Dataset):
             raise Bike8dError(f"train.box_noise: must be in [0, 2] (1 = detector-like), got {box_noise}")
         self.box_kind, self.box_noise, self.looks = box_kind, box_noise, looks or Looks()
         self.clean, self.clean_box = (clean if augment else 0.0), clean_box
-        self._context = edge_context > 0 or augment and (box_noise > 0 or box_kind != "cyclist"
-                                                         or (self.clean > 0 and clean_box != "cyclist"))
+        self._context = (edge_context > 0 or box_noise > 0 or box_kind != "cyclist"
+                         or (self.clean > 0 and clean_box != "cyclist"))
         self.samples, self.crop_size, self.image_size = list(samples), crop_size, image_size
         self.backgrounds = composite.Backgrounds(backgrounds, background_photos if augment else 1.0)
         self.augment, self.augment_p, self.augment_degrees = augment, augment_p, augment_degrees
@@ -332,13 +335,14 @@ class SyntheticDataset(torch.utils.data.Dataset):
         fg_crop, fg_full, W, H = self._cache[index] if self._cache is not None else self._foreground(index)
         clean = self.clean > 0 and np.random.default_rng([seed, CLEAN_STREAM]).random() < self.clean
         augment = self.augment and not clean
-        box = None
+        box, given = None, np.asarray(s.bbox, np.float64)
         if self._context:
-            box = pick_box(s, self.clean_box, rng) if clean else self._box(s, rng, W, H)
-            box = edge_context_box(box, W, H, self.edge_context)
+            given = pick_box(s, self.clean_box, rng) if clean else self._box(s, rng, W, H)
+            box = edge_context_box(given, W, H, self.edge_context)
             fg_crop = recrop(fg_crop, context_box(s.bbox), box, self.crop_size, K=self._K(s))
         item = _targets(s, W, H, self.crop_size, flip=False, box=box, perspective=self.perspective,
                         amodal=self.amodal)
+        item["given_box"] = torch.from_numpy(np.asarray(given, np.float64))  # before edge_context
         box = item["box"].double().numpy()
         if augment and self.augment_p > 0:  # the same draw for both views
             aug_seed = int(rng.integers(2**63))
@@ -417,9 +421,11 @@ class RealDataset(torch.utils.data.Dataset):
         rng = np.random.default_rng(seed)
         flip = bool(rng.random() < self.flip_p)
         rgb = _read(s.file_name, "RGB")
-        box = edge_context_box(pick_box(s, self.box_kind, rng), rgb.shape[1], rgb.shape[0], self.edge_context)
+        given = pick_box(s, self.box_kind, rng)
+        box = edge_context_box(given, rgb.shape[1], rgb.shape[0], self.edge_context)
         item = make_item(rgb, s, self.crop_size, self.image_size, flip=flip, box=box,
                          perspective=self.perspective)
+        item["given_box"] = torch.from_numpy(mirror_box(given, rgb.shape[1]) if flip else given)
         item["index"] = torch.tensor(index)
         return item
 
