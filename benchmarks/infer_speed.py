@@ -441,6 +441,10 @@ def measure_default(args, rows: list[dict], notes: list[str]) -> tuple[str, floa
                             time_predictor(net, b, args.frames, flip=True)))
     if not (mc.fit_articulation or mc.fit_pose):
         notes.append("the default config has no test-time fit: with fit = without fit")
+    if mc.camera_aware:  # its forward takes each box's camera, which the bare-network timing has no place for
+        notes.append("camera-aware network (e.g. --checkpoint wild): timed through the Predictor only "
+                     f"(the SPEC camera; its own fit{', the flip test on' if mc.fit_flip else ''})")
+        return source, float("nan")
     onnx = None
     if not args.no_onnx:
         progress("default network: ONNX export and timing")
