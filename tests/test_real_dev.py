@@ -1,6 +1,5 @@
 """The real-photo dev set (benchmarks/real_dev/) and its benchmark's scoring."""
 
-import importlib.util
 import json
 import subprocess
 import sys
@@ -11,6 +10,7 @@ import pytest
 
 from bike8d.data.coco import load_dataset
 from bike8d.kinematics.keypoints import NAMES
+from tests.scripts import load_script
 
 ROOT = Path(__file__).resolve().parent.parent
 LABELS = json.loads((ROOT / "benchmarks" / "real_dev" / "labels.json").read_text())
@@ -102,10 +102,7 @@ def test_split_holds_out_whole_photos_of_every_view():
 
 @pytest.fixture(scope="module")
 def bench():
-    spec = importlib.util.spec_from_file_location("real_photos", ROOT / "benchmarks" / "real_photos.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+    return load_script("benchmarks/real_photos.py")
 
 
 def test_benchmark_scoring_known_values(bench):
@@ -195,11 +192,7 @@ def _twice_labelled(offsets, heading2=(10, 90), view2=("side", "front")):
 
 @pytest.fixture(scope="module")
 def agree():
-    path = ROOT / "benchmarks" / "label_agreement.py"
-    spec = importlib.util.spec_from_file_location("label_agreement", path)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+    return load_script("benchmarks/label_agreement.py")
 
 
 def test_label_agreement_known_values(agree):
@@ -241,9 +234,7 @@ def test_benchmark_scores_against_the_second_or_the_mean_labelling(bench):
 
 
 def test_dev_set_carries_the_second_labelling(tmp_path):
-    spec = importlib.util.spec_from_file_location("real_dev", ROOT / "scripts" / "real_dev.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
+    mod = load_script("scripts/real_dev.py")
     photo = json.loads(json.dumps(next(p for p in LABELS if p["split"] == "val")))
     b = photo["bicycles"][0]
     moved = {n: ([u + 1, v, vis] if vis else [0, 0, 0]) for n, (u, v, vis) in b["keypoints"].items()}
@@ -258,9 +249,7 @@ def test_dev_set_carries_the_second_labelling(tmp_path):
 
 
 def test_merge_second_adds_labellings_and_refuses_bad_ones(tmp_path, monkeypatch):
-    spec = importlib.util.spec_from_file_location("real_dev", ROOT / "scripts" / "real_dev.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
+    mod = load_script("scripts/real_dev.py")
     labels = tmp_path / "labels.json"
     labels.write_text(json.dumps(LABELS))
     monkeypatch.setattr(mod, "LABELS", labels)

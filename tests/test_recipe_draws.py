@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import math
 from pathlib import Path
@@ -10,10 +9,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-ROOT = Path(__file__).resolve().parents[1]
-spec = importlib.util.spec_from_file_location("recipe_draws", ROOT / "benchmarks" / "recipe_draws.py")
-rd = importlib.util.module_from_spec(spec)
-spec.loader.exec_module(rd)
+from tests.scripts import load_script
+
+rd = load_script("benchmarks/recipe_draws.py")
 
 
 def photos(folder: Path, headings, labelled, hits, facing=(3, 4), front_rear=(1, 2)) -> str:

@@ -2,10 +2,8 @@
 test-time fit changed, its weights and training provenance kept, the change and the new measurements
 recorded."""
 
-import importlib.util
 import json
 import sys
-from pathlib import Path
 
 import pytest
 import torch
@@ -15,16 +13,14 @@ from bike8d.model.checkpoint import read_checkpoint, save_checkpoint
 from bike8d.model.config import NetworkConfig, update
 from bike8d.model.network import build_network
 from tests.model.toydata import BASE_KEYPOINTS, TINY_MODEL
+from tests.scripts import load_script
 
-ROOT = Path(__file__).resolve().parent.parent
 NEW_PRIOR = [30.0, 8.0, 2.5, 8.0, 1.5, 0.05, 0.04, 0.5]
 
 
 @pytest.fixture()
 def shipped(tmp_path, monkeypatch):
-    spec = importlib.util.spec_from_file_location("ship_model", ROOT / "scripts" / "ship_model.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
+    mod = load_script("scripts/ship_model.py")
     dest = tmp_path / "default.safetensors"
     monkeypatch.setattr(mod, "shipped_weights", lambda name: tmp_path / f"{name}.safetensors")
     torch.manual_seed(0)

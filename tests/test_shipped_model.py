@@ -14,6 +14,7 @@ from bike8d.geometry.camera import Camera, project
 from bike8d.kinematics.pose import T_X, T_Z, THETA_Y, wrap_deg
 from bike8d.model.checkpoint import default_weights, read_checkpoint, shipped_weights
 from bike8d.predictor import Predictor
+from tests.scripts import load_script
 
 HELD_OUT_SEED = 90210  # the shipped model trained on seed 11 (default.json: data_command)
 FRAMES = 12
@@ -138,15 +139,9 @@ def test_an_unknown_shipped_name_is_refused_with_the_known_ones():
 
 def test_the_two_models_picture(held_out_random, tmp_path):
     """scripts/camera_models.py (docs/camera-models.jpg): one row a frame, the two models side by side."""
-    import importlib.util
-    from pathlib import Path
-
     from PIL import Image
 
-    path = Path(__file__).resolve().parent.parent / "scripts" / "camera_models.py"
-    spec = importlib.util.spec_from_file_location("camera_models", path)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
+    mod = load_script("scripts/camera_models.py")
     root, out = held_out_random.root, tmp_path / "pic.jpg"
     mod.main(["--data", root, "--out", str(out), "--rows", "2", "--elevation", "-90", "--min-width", "10"])
     w, h = Image.open(out).size

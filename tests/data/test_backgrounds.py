@@ -1,6 +1,5 @@
 """The background bank: its manifest, scripts/backgrounds.py offline, and sampling from the built folder."""
 
-import importlib.util
 import json
 from pathlib import Path
 
@@ -9,16 +8,14 @@ import pytest
 from PIL import Image
 
 from bike8d.data.composite import Backgrounds
+from tests.scripts import load_script
 
 ROOT = Path(__file__).resolve().parents[2]
 MANIFEST = ROOT / "benchmarks" / "backgrounds" / "manifest.json"
 
 
 def _script():
-    spec = importlib.util.spec_from_file_location("backgrounds_script", ROOT / "scripts" / "backgrounds.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+    return load_script("scripts/backgrounds.py", "backgrounds_script")
 
 
 bg = _script()
