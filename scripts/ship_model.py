@@ -33,7 +33,7 @@ import torch
 
 from bike8d.atomic import write_json_atomic
 from bike8d.evaluate import inference_overrides
-from bike8d.model.checkpoint import load_model, model_config, resolve, save_checkpoint, shipped_weights
+from bike8d.model.checkpoint import load_model, model_config, save_checkpoint, shipped_weights
 from bike8d.model.config import to_dict
 
 VALIDATION_KEYS = ("n", "mae", "mae_sym", "add", "ar3d", "recall")
@@ -51,6 +51,11 @@ def validation(metrics_file: str | os.PathLike, **extra) -> dict:
     """The numbers of a `bike8d evaluate` (or training) metrics.json that the provenance records."""
     metrics = json.loads(Path(metrics_file).read_text())
     return {"split": "val of the data above", **extra, **{k: metrics.get(k) for k in VALIDATION_KEYS}}
+
+
+def random_validation(metrics_file: str | os.PathLike, data_command: str | None, backgrounds: str) -> dict:
+    """validation() of a random-camera set, evaluated whole (--split all), and the command that made it."""
+    return validation(metrics_file, split="all", data_command=data_command, backgrounds=backgrounds)
 
 
 def write(name: str, model, meta: dict, config: dict, prov: dict, half: bool = False) -> None:
@@ -95,7 +100,9 @@ def main() -> None:
                                      {"made": today, "set": args.set, "why": args.why}]
         prov["validation"] = validation(args.metrics, backgrounds=args.backgrounds)
         if args.metrics_random:
-            prov["validation_random_cameras"] = validation(args.metrics_random, backgrounds=args.backgrounds)
+            before = prov.get("validation_random_cameras", {}).get("data_command")
+            prov["validation_random_cameras"] = random_validation(
+                args.metrics_random, args.random_data_command or before, args.backgrounds)
         prov["real_photos"] = json.loads(Path(args.real_benchmark).read_text())
         half = prov.get("weights_dtype") == "float16"  # stored as it was
         write(args.name, model, meta, shipped_config(meta, args.set), prov, half)
@@ -105,7 +112,7 @@ def main() -> None:
     run = Path(args.run)
     if not run.is_dir() and not args.metrics:
         ap.error(f"{run} is a checkpoint file, not a run folder: give its --metrics (bike8d evaluate)")
-    model, meta = load_model(resolve(run))
+    model, meta = load_model(run)
     prov = {"made": today, "commit": args.commit, "data_command": args.data_command,
             "train_command": args.train_command}
     if run.is_dir():
@@ -114,9 +121,8 @@ def main() -> None:
     prov["validation"] = validation(args.metrics or run / "metrics.json",
                                     **({"backgrounds": args.backgrounds} if args.metrics else {}))
     if args.metrics_random:
-        prov["validation_random_cameras"] = validation(args.metrics_random, split="all",
-                                                       data_command=args.random_data_command,
-                                                       backgrounds=args.backgrounds)
+        prov["validation_random_cameras"] = random_validation(args.metrics_random, args.random_data_command,
+                                                              args.backgrounds)
     if args.set:
         prov["inference_changes"] = [{"made": today, "set": args.set, "why": "set when shipped"}]
     if args.real_benchmark:

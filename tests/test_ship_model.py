@@ -83,6 +83,10 @@ def test_a_checkpoint_file_shipped_by_name_in_half_precision(shipped):
     assert load_file(str(dest)).keys() == stored.keys()
     assert all(torch.equal(v, stored[k]) for k, v in load_file(str(dest)).items())
     assert read_checkpoint(dest)[1]["config"]["model"]["fit_flip"] is False
+    reship(mod, tmp, "--name", "wild", "--set", "model.fit_flip=true", "--why", "back",
+           "--metrics-random", str(tmp / "rand.json"))  # the random-camera set stays described
+    again = json.loads((tmp / "wild.json").read_text())["validation_random_cameras"]
+    assert again["split"] == "all" and again["data_command"] == "bike8d synth --camera random"
 
 
 def test_reship_changes_the_fit_and_keeps_weights_and_provenance(shipped):
