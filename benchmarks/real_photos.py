@@ -2,7 +2,7 @@
 
     python scripts/real_dev.py --out DEV            # the dev set as a SPEC §5 folder
     python benchmarks/real_photos.py --data DEV [--model CKPT_OR_RUN] [--fov DEG] [--segmenter ONNX]
-        [--masks DIR] [--split val|train|all] --out OUT
+        [--masks DIR] [--split val|train|all] [--detector ONNX [--min-score 0.3]] --out OUT
     python benchmarks/real_photos.py --compare OUT_A OUT_B     # is A better than B? (paired bootstrap)
 
 Scored on the dev set's held-out part (`split` "val" in labels.json) unless --split says otherwise: the
@@ -21,6 +21,13 @@ scaled to the photo), the network seeing the photo as it is or greyed by the seg
 Each box kind is scored again on the small bicycles (bicycle box's longer side < SMALL_PX) and on the
 others (`by_size`). Writes OUT/metrics.json, OUT/sheet.png (one tile a bicycle: prediction drawn,
 labels as white crosses, labelled / predicted heading) and prints a markdown table.
+
+With --detector (an ONNX detector as `bike8d predict --detector` runs it, e.g. scripts/get_detector.py's)
+no box is given: each photo goes through the detector once, and each labelled bicycle is read with the
+detection that overlaps its box of that kind the most (IoU >= MATCH_IOU; the cyclist box merges a
+detected bicycle with the person riding it, as `predict` does; one detection a bicycle, the best
+overlaps first). A bicycle no detection matches is missed: `detector` in each box kind's metrics gives
+found / of, the IoUs and the missed annotations' ids, and the other metrics are of the found bicycles.
 
 The held-out part is small (27 bicycles: one bicycle moves front/rear by 9 points), so metrics.json also
 keeps each bicycle's numbers (`per_bicycle`) and 90 % bootstrap intervals (`ci90`: the bicycles
@@ -45,6 +52,7 @@ from bike8d.evaluate import inference_overrides
 from bike8d.geometry.camera import Camera, project
 from bike8d.kinematics.keypoints import FLIP_PAIRS, NAMES
 from bike8d.kinematics.pose import wrap_deg
+from bike8d.photos.boxes import iou, merge_cyclists
 from bike8d.photos.draw import MAX_SIDE, overlay
 from bike8d.photos.images import camera_for, load_image
 from bike8d.photos.profiles import PROFILES, fit_profile, with_profile
@@ -57,6 +65,7 @@ COMMITTED = os.path.join(os.path.dirname(os.path.abspath(__file__)), "real_dev",
 TILE = 240
 BOOTSTRAP = 2000  # resamples of the bicycles for the intervals
 INTERVAL = (5.0, 95.0)  # percentiles: a 90 % interval
+MATCH_IOU = 0.5  # a detection reads a labelled bicycle if it overlaps that bicycle's box this much
 PAIRED = ("heading_error_median", "pck0.1_pose", "pck0.1_net", "pck0.1_pose_either", "pck0.1_net_either")
 
 
@@ -300,6 +309,9 @@ def main() -> None:
     ap.add_argument("--labels", default="first", choices=LABELLINGS,
                     help="score against the first labelling (default), the independent second one of the "
                          "held-out part, or the mean of both (benchmarks/label_agreement.py)")
+    ap.add_argument("--detector", default=None,
+                    help="no box given: each photo's boxes from this ONNX detector (`predict --detector`)")
+    ap.add_argument("--min-score", type=float, default=0.3, help="the detector's score threshold")
     ap.add_argument("--rescore", metavar="OUT_EARLIER",
                     help="no model run: score an earlier --out's predictions again (e.g. other --labels)")
     args = ap.parse_args()
@@ -311,6 +323,9 @@ def main() -> None:
     if args.rescore:
         earlier = json.load(open(os.path.join(args.rescore, "metrics.json")))
         args.split, args.fov = earlier["split"], earlier["fov"]
+        if earlier.get("detector"):
+            raise SystemExit(f"--rescore {args.rescore}: run with --detector (a prediction for the found "
+                             "bicycles only); run it again with --labels instead")
     anns = [a for a in doc["annotations"] if args.split == "all" or a.get("split", "val") == args.split]
     if args.committed_only:
         names = {im["id"]: im["file_name"] for im in doc["images"]}
@@ -335,18 +350,25 @@ def main() -> None:
         seg = Segmenter(args.segmenter)
         seen = {i: seg.suppress(rgb, cached_mask(seg, rgb, args.masks, images[i]["file_name"]))
                 for i, rgb in seen.items()}
+    found = detected(args, photos, anns) if args.detector else None
     metrics, tiles = {"model": pred.meta.get("path"), "fit_profile": args.fit_profile,
-                      "segmenter": args.segmenter, "fov": args.fov,
+                      "segmenter": args.segmenter, "fov": args.fov, "detector": args.detector,
+                      "min_score": args.min_score if args.detector else None,
                       "split": args.split, "flip": args.flip, "set": args.set, "labels": args.labels,
                       "photos": len(images)}, []
-    cams = [Ks[a["image_id"]] for a in anns]
     for kind, field in KINDS.items():
-        items = [(seen[a["image_id"]], [a[field]], Ks[a["image_id"]], a["image_id"]) for a in anns]
+        boxes = [a[field] for a in anns] if found is None else found[kind]["boxes"]
+        read = [i for i, b in enumerate(boxes) if b is not None]
+        items = [(seen[anns[i]["image_id"]], [boxes[i]], Ks[anns[i]["image_id"]], anns[i]["image_id"])
+                 for i in read]
         preds = [r[0] for r in pred.predict_many(items)]
-        metrics[kind] = score_by_size(preds, anns, cams)
+        kind_anns = [anns[i] for i in read]
+        metrics[kind] = score_by_size(preds, kind_anns, [Ks[a["image_id"]] for a in kind_anns])
+        if found is not None:
+            metrics[kind]["detector"] = {k: v for k, v in found[kind].items() if k != "boxes"}
         write_json_atomic(os.path.join(args.out, f"predictions_{kind}.json"), preds)
         if kind == "cyclist":
-            tiles = [tile(photos[a["image_id"]].rgb, p, Ks[a["image_id"]], a) for p, a in zip(preds, anns)]
+            tiles = [tile(photos[a["image_id"]].rgb, p, Ks[a["image_id"]], a) for p, a in zip(preds, kind_anns)]
     write_json_atomic(os.path.join(args.out, "metrics.json"), metrics, indent=1)
     cols = 8
     sheet = Image.new("RGB", (cols * TILE, -(-len(tiles) // cols) * TILE), (20, 20, 20))
@@ -355,6 +377,46 @@ def main() -> None:
     sheet.save(os.path.join(args.out, "sheet.png"))
     report(metrics, len(anns), len(images))
     print(f"wrote {args.out}/metrics.json, {args.out}/sheet.png")
+
+
+def match(labelled: list, detections: list) -> list[int | None]:
+    """For each labelled box (x, y, w, h), the index of the detection that reads it, or None: the pairs
+    taken greedily by decreasing IoU, each detection and each label once, none below MATCH_IOU."""
+    pairs = sorted(((iou(a, d), i, j) for i, a in enumerate(labelled) for j, d in enumerate(detections)),
+                   reverse=True)
+    out: list[int | None] = [None] * len(labelled)
+    used: set[int] = set()
+    for v, i, j in pairs:
+        if v < MATCH_IOU:
+            break
+        if out[i] is None and j not in used:
+            out[i] = j
+            used.add(j)
+    return out
+
+
+def detected(args, photos: dict, anns: list[dict]) -> dict:
+    """--detector: per box kind, the detected box reading each annotation (None: missed), with found /
+    of, each found bicycle's IoU and the missed annotations' ids."""
+    from bike8d.photos.detector import OnnxDetector
+
+    det = OnnxDetector(args.detector, score_threshold=args.min_score)
+    found = {kind: {"boxes": [None] * len(anns), "iou": [], "missed": []} for kind in KINDS}
+    for image_id, photo in photos.items():
+        bikes, persons = det(photo.rgb)
+        idx = [i for i, a in enumerate(anns) if a["image_id"] == image_id]
+        for kind, field in KINDS.items():
+            dets = [b.xywh for b in (merge_cyclists(bikes, persons) if kind == "cyclist" else bikes)]
+            for i, j in zip(idx, match([anns[i][field] for i in idx], dets)):
+                if j is None:
+                    found[kind]["missed"].append(anns[i].get("id"))
+                else:
+                    found[kind]["boxes"][i] = list(dets[j])
+                    found[kind]["iou"].append(iou(anns[i][field], dets[j]))
+    for f in found.values():
+        f.update({"found": len(f["iou"]), "of": len(anns),
+                  "iou_median": float(np.median(f["iou"])) if f["iou"] else None})
+    return found
 
 
 def score_by_size(preds: list[dict], anns: list[dict], cams: list[Camera]) -> dict:
@@ -401,8 +463,9 @@ def report(metrics: dict, n: int, photos: int) -> None:
     print("|---|---|---|---|---|---|---|---|")
     for kind in KINDS:
         m = metrics[kind]
+        found = f" ({m['detector']['found']} of {m['detector']['of']} found)" if m.get("detector") else ""
         print(
-            f"| {kind} | {m['facing_side_correct'][0]}/{m['facing_side_correct'][1]} | "
+            f"| {kind}{found} | {m['facing_side_correct'][0]}/{m['facing_side_correct'][1]} | "
             f"{m['front_rear_correct'][0]}/{m['front_rear_correct'][1]} | {m['heading_error_median']:.0f}° "
             f"({m['ci90']['heading_error_median'][0]:.0f}–{m['ci90']['heading_error_median'][1]:.0f}) | "
             f"{m['within_45deg']}/{m['n']} | {100 * m['pck0.1_pose']:.0f} / {100 * m['pck0.1_net']:.0f} % | "

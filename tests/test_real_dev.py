@@ -125,6 +125,16 @@ def test_benchmark_scoring_known_values(bench):
     assert m["pck0.1_net"] == pytest.approx(0.5) and m["pck0.2_net"] == pytest.approx(1.0)
 
 
+def test_benchmark_matches_detections_to_labels_once_each_best_first(bench):
+    labels = [[0, 0, 100, 100], [90, 0, 100, 100], [500, 500, 10, 10]]
+    dets = [[95, 0, 100, 100], [5, 0, 100, 100], [0, 0, 30, 30]]
+    # det 0 overlaps both labels; label 1 takes it (IoU 0.90 > 0.68), label 0 then det 1 (0.90);
+    # det 2 (IoU 0.09 with label 0) and the far label stay unmatched
+    assert bench.match(labels, dets) == [1, 0, None]
+    assert bench.match(labels, []) == [None, None, None]
+    assert bench.match([[0, 0, 100, 100]], [[40, 0, 100, 100]]) == [None]  # IoU 0.43 < MATCH_IOU
+
+
 def test_benchmark_scores_pairs_either_way_round(bench):
     labels = np.array([[10.0 * k, 50.0, 2] for k in range(11)])
     pred = labels[:, :2].copy()

@@ -1,7 +1,8 @@
 """`bike8d predict PATH... --out OUT`: photos in, SPEC §6 predictions and pictures out.
 
 Boxes come from exactly one source: `--box` (one photo), `--detections FILE` or `--detector MODEL.onnx`;
-with none of them, a single folder's own `detections.json` (how `examples/` ships its boxes).
+with none of them, a single folder's own `detections.json` (how `examples/` ships its boxes), else the
+detector scripts/get_detector.py built, where it is (photos.detector.default_detector).
 Photos are read one at a time and only their crops are kept until a batch of boxes is full, so a folder
 of large photos needs the memory of one photo plus a batch. A photo that cannot be read, or a box that
 is not usable, is reported on one line and skipped; the others are still predicted, and the run ends
@@ -32,6 +33,7 @@ from bike8d.atomic import atomic_path, write_json_atomic
 from bike8d.errors import Bike8dError
 from bike8d.geometry.camera import Camera
 from bike8d.photos.boxes import BOX_KINDS, Box, Detections, check_box, read_detections
+from bike8d.photos.detector import default_detector
 from bike8d.photos.draw import picture
 from bike8d.photos.images import camera_for, list_images, load_image
 from bike8d.photos.profiles import fit_profile, with_profile
@@ -149,9 +151,13 @@ def predict_photos(paths: list[str], out: str | os.PathLike, opts: PredictOption
     if sum(sources) == 0 and len(paths) == 1 and folder_file:
         opts.detections, sources[1] = str(folder_file[0]), True
         log.info("boxes from %s (the folder's own detections file)", folder_file[0])
+    if sum(sources) == 0 and (found := default_detector()) is not None:
+        opts.detector, sources[2] = found, True
+        log.info("boxes from the detector %s (no boxes given)", found)
     if sum(sources) == 0:
         raise Bike8dError("no boxes: give --box X,Y,W,H (one photo), --detections FILE (COCO results or "
-                          "dataset) or --detector MODEL.onnx (a COCO-class YOLO-style detector)")
+                          "dataset) or --detector MODEL.onnx (a COCO-class YOLO-style detector; "
+                          "`python scripts/get_detector.py` builds one that is then used by default)")
     if sum(sources) > 1:
         raise Bike8dError("give boxes one way only: --box, --detections or --detector")
     if opts.batch_size < 1:

@@ -132,6 +132,13 @@ def test_single_photo_box_and_no_vis(tmp_path, tiny_model):
     assert not list(out.glob("*.png"))
 
 
+@pytest.fixture(autouse=True)
+def no_default_detector(tmp_path, monkeypatch):
+    """No test here sees a detector that scripts/get_detector.py built for this machine's user."""
+    monkeypatch.delenv("BIKE8D_DETECTOR", raising=False)
+    monkeypatch.setattr("bike8d.photos.detector.DEFAULT_DETECTOR", str(tmp_path / "no-detector.onnx"))
+
+
 def test_box_source_errors(tmp_path, tiny_model, capsys):
     photo(tmp_path / "a.jpg")
     photo(tmp_path / "b.jpg")
@@ -163,6 +170,25 @@ def test_folder_detections_file_is_used_by_default(tmp_path, tiny_model):
     out = tmp_path / "o"
     assert main(["predict", str(tmp_path), "--out", str(out), "--model", str(tiny_model), "--no-vis"]) == 0
     assert json.loads((out / "predictions.json").read_text())[0]["bbox"] == [1, 2, 50, 40]
+
+
+def test_the_built_detector_is_used_when_no_boxes_are_given(tmp_path, tiny_model, monkeypatch, capsys):
+    from tests.photos.test_detector import export
+
+    photo(tmp_path / "a.jpg", size=(128, 128))
+    rows = np.array([[[10, 20, 50, 60, 0.8, 1]]], np.float32)  # one bicycle, input 64 px = photo / 2
+    det = export(tmp_path, rows, 64)
+    out = tmp_path / "o"
+    args = ["predict", str(tmp_path / "a.jpg"), "--out", str(out), "--model", str(tiny_model), "--no-vis",
+            "--box-kind", "bicycle"]
+    monkeypatch.setattr("bike8d.photos.detector.DEFAULT_DETECTOR", str(det))  # where the script writes it
+    assert main(args) == 0
+    [p] = json.loads((out / "predictions.json").read_text())
+    assert np.allclose(p["bbox"], [20, 40, 80, 80]) and p["score"] == pytest.approx(0.8)
+    assert json.loads((out / "run.json").read_text())["box_source"] == "--detector"
+    monkeypatch.setenv("BIKE8D_DETECTOR", str(tmp_path / "gone.onnx"))  # a named one must exist
+    assert main(args) == 2
+    assert "$BIKE8D_DETECTOR " in (err := capsys.readouterr().err) and "gone.onnx: no such file" in err
 
 
 def test_a_coco_dataset_gives_its_image_ids(tmp_path, tiny_model):
