@@ -408,6 +408,20 @@ def measure_segmenter(args, rows: list[dict], notes: list[str]) -> None:
     notes.append("segmenter: per photo, not per box: one mask serves every bicycle in it")
 
 
+def measure_detector(args, rows: list[dict], notes: list[str]) -> None:
+    """The detector on one 640 x 480 photo (what `predict --detector`, or predict with no boxes once
+    scripts/get_detector.py has run, adds an image), ONNX Runtime at --threads; the median of 20 calls."""
+    from bike8d.photos.detector import OnnxDetector
+
+    rgb = np.random.default_rng(0).integers(0, 256, (480, 640, 3), dtype=np.uint8)
+    for path in args.detector:
+        det = OnnxDetector(path, threads=args.threads)
+        ms = timed(lambda det=det: det(rgb), 20)
+        name = f"detector {os.path.basename(path)} ({det.size} px input), a photo"
+        rows.append(row(name, 1, None, None, ms))
+    notes.append("detector: per photo, not per box: its boxes serve every bicycle in it")
+
+
 def markdown(rows: list[dict]) -> str:
     def cell(v) -> str:
         return "—" if v is None else f"{v:.1f}"
@@ -504,6 +518,8 @@ def main() -> None:
     ap.add_argument("--flip", action="store_true", help="also time the Predictor with the flip test")
     ap.add_argument("--no-paper-onnx", action="store_true", help="skip ONNX Runtime for the paper network")
     ap.add_argument("--out", default=None, help="also write the numbers to this JSON file")
+    ap.add_argument("--detector", default=None, metavar="ONNX", nargs="+",
+                    help="also time these ONNX detectors (scripts/get_detector.py) on a photo")
     ap.add_argument("--segmenter", default=None, metavar="ONNX", nargs="+",
                     help="also time these IS-Net segmenters (scripts/get_segmenter.py) on a photo")
     args = ap.parse_args()
@@ -514,6 +530,8 @@ def main() -> None:
     ratio = None if args.no_paper else measure_paper(args, rows, notes) / default_ms
     if args.segmenter:
         measure_segmenter(args, rows, notes)
+    if args.detector:
+        measure_detector(args, rows, notes)
     info = machine()
     print(markdown(rows))
     print()

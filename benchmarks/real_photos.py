@@ -27,7 +27,8 @@ no box is given: each photo goes through the detector once, and each labelled bi
 detection that overlaps its box of that kind the most (IoU >= MATCH_IOU; the cyclist box merges a
 detected bicycle with the person riding it, as `predict` does; one detection a bicycle, the best
 overlaps first). A bicycle no detection matches is missed: `detector` in each box kind's metrics gives
-found / of, the IoUs and the missed annotations' ids, and the other metrics are of the found bicycles.
+found / of, the IoUs, the missed annotations' ids and the detections that read no labelled bicycle,
+and the other metrics are of the found bicycles.
 
 The held-out part is small (27 bicycles: one bicycle moves front/rear by 9 points), so metrics.json also
 keeps each bicycle's numbers (`per_bicycle`) and 90 % bootstrap intervals (`ci90`: the bicycles
@@ -368,7 +369,8 @@ def main() -> None:
             metrics[kind]["detector"] = {k: v for k, v in found[kind].items() if k != "boxes"}
         write_json_atomic(os.path.join(args.out, f"predictions_{kind}.json"), preds)
         if kind == "cyclist":
-            tiles = [tile(photos[a["image_id"]].rgb, p, Ks[a["image_id"]], a) for p, a in zip(preds, kind_anns)]
+            tiles = [tile(photos[a["image_id"]].rgb, p, Ks[a["image_id"]], a)
+                     for p, a in zip(preds, kind_anns)]
     write_json_atomic(os.path.join(args.out, "metrics.json"), metrics, indent=1)
     cols = 8
     sheet = Image.new("RGB", (cols * TILE, -(-len(tiles) // cols) * TILE), (20, 20, 20))
@@ -397,17 +399,20 @@ def match(labelled: list, detections: list) -> list[int | None]:
 
 def detected(args, photos: dict, anns: list[dict]) -> dict:
     """--detector: per box kind, the detected box reading each annotation (None: missed), with found /
-    of, each found bicycle's IoU and the missed annotations' ids."""
+    of, each found bicycle's IoU, the missed annotations' ids and how many detections read no labelled
+    bicycle (`unmatched`: false detections, or bicycles the dev set does not label, e.g. parked far off)."""
     from bike8d.photos.detector import OnnxDetector
 
     det = OnnxDetector(args.detector, score_threshold=args.min_score)
-    found = {kind: {"boxes": [None] * len(anns), "iou": [], "missed": []} for kind in KINDS}
+    found = {kind: {"boxes": [None] * len(anns), "iou": [], "missed": [], "unmatched": 0} for kind in KINDS}
     for image_id, photo in photos.items():
         bikes, persons = det(photo.rgb)
         idx = [i for i, a in enumerate(anns) if a["image_id"] == image_id]
         for kind, field in KINDS.items():
             dets = [b.xywh for b in (merge_cyclists(bikes, persons) if kind == "cyclist" else bikes)]
-            for i, j in zip(idx, match([anns[i][field] for i in idx], dets)):
+            matched = match([anns[i][field] for i in idx], dets)
+            found[kind]["unmatched"] += len(dets) - sum(j is not None for j in matched)
+            for i, j in zip(idx, matched):
                 if j is None:
                     found[kind]["missed"].append(anns[i].get("id"))
                 else:

@@ -50,6 +50,9 @@ def export_like(S: int, boxes: np.ndarray):
         helper.make_node("Mul", ["onehot", "score"], ["col"]),
         helper.make_node("Add", ["kept", "col"], ["tower_0/detections"]),
         helper.make_node("Identity", ["tower_0/images:0"], ["tower_0/wh"]),
+        helper.make_node("Transpose", ["tower_0/images:0"], ["feat"], perm=[0, 3, 1, 2]),  # an inner map
+        helper.make_node("ReduceSum", ["feat"], ["feat_sum"], keepdims=0),
+        helper.make_node("Add", ["tower_0/detections", "feat_sum"], ["unused"]),
     ]
     outs = [helper.make_tensor_value_info("tower_0/wh", TensorProto.FLOAT, [1, S, S, 3]),
             helper.make_tensor_value_info("tower_0/detections", TensorProto.FLOAT, [1, n, 6])]
@@ -87,3 +90,33 @@ def test_wrap_refuses_a_graph_without_the_named_input_or_output():
         get_detector.wrap(raw, export_input="images:0")
     with pytest.raises(Bike8dError, match="no output 'boxes'"):
         get_detector.wrap(export_like(8, np.zeros((1, 6), np.float32)), export_output="boxes")
+
+
+def test_features_cut_the_wrapped_model_at_its_maps_and_say_how_to_feed_it(tmp_path):
+    from bike8d.model import isnet
+
+    S = 8
+    cut = get_detector.features(get_detector.wrap(export_like(S, np.zeros((1, 6), np.float32))), ("feat",))
+    path = tmp_path / "features.onnx"
+    onnx.save(cut, str(path))
+    session, name, names, channels, (mean, std) = isnet.feature_session(path, S, (1,))
+    assert (name, names, channels, (mean, std)) == ("images", ["feat"], [3], (0.0, 255.0))
+    # the frozen encoder feeds (255 x - mean) / std: the export then sees the photo in 0..255 as it expects
+    x = np.random.default_rng(1).uniform(0, 1, (1, 3, S, S)).astype(np.float32)
+    (feat,) = session.run(names, {name: (x * 255 - mean) / std})
+    assert np.allclose(feat, x * 255, atol=1e-3)
+    with pytest.raises(Bike8dError, match="no tensor 'nowhere'"):
+        get_detector.features(get_detector.wrap(export_like(S, np.zeros((1, 6), np.float32))), ("nowhere",))
+
+
+def test_an_export_without_the_metadata_is_normalised_as_isnet_and_bad_metadata_is_refused():
+    from bike8d.model import isnet
+
+    model = export_like(8, np.zeros((1, 6), np.float32))
+    assert isnet.normalisation(model) == (isnet.MEAN, isnet.STD)
+    helper.set_model_props(model, {"bike8d.input_mean": "0", "bike8d.input_std": "-1"})
+    with pytest.raises(Bike8dError, match="bike8d.input_std must be positive"):
+        isnet.normalisation(model, "m.onnx")
+    helper.set_model_props(model, {"bike8d.input_mean": "zero", "bike8d.input_std": "1"})
+    with pytest.raises(Bike8dError, match="m.onnx: metadata .* must be numbers"):
+        isnet.normalisation(model, "m.onnx")

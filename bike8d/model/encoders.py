@@ -152,14 +152,16 @@ class SamEncoder(Encoder):
 class IsNetEncoder(Encoder):
     """IS-Net's decoder maps at strides 4, 8 and 16 of the crop (64, 128 and 256 channels), frozen; the
     last is the latent. RGB [0, 1] -> x255, (x - 128) / 256 as the segmenter; the export is resized to
-    `size` (a multiple of 64) and run image by image on the CPU (its batch is fixed at 1)."""
+    `size` (a multiple of 64) and run image by image on the CPU (its batch is fixed at 1). Another
+    export's maps (scripts/get_detector.py --features: a COCO detector's decoder, 128, 192 and 256
+    channels) serve the same way, normalised as its metadata says (isnet.normalisation)."""
 
     frozen = True
     STRIDES = (4, 8, 16)
 
     def __init__(self, path: str, size: int):
         super().__init__()
-        self.session, self.input, self.names, self._channels = isnet.feature_session(
+        self.session, self.input, self.names, self._channels, (self.mean, self.std) = isnet.feature_session(
             path, size, self.STRIDES, threads=torch.get_num_threads())
         self.size = size
         self.out_channels = self._channels[-1]
@@ -188,7 +190,7 @@ class IsNetEncoder(Encoder):
             x = x.float()
             if x.shape[-1] != self.size or x.shape[-2] != self.size:
                 x = F.interpolate(x, size=(self.size, self.size), mode="bilinear", align_corners=False)
-            a = ((x.cpu() * 255 - isnet.MEAN) / isnet.STD).contiguous().numpy()
+            a = ((x.cpu() * 255 - self.mean) / self.std).contiguous().numpy()
             runs = [self.session.run(self.names, {self.input: a[i : i + 1]}) for i in range(len(a))]
             return [torch.from_numpy(np.concatenate([r[j] for r in runs])).to(x.device)
                     for j in range(len(self.names))]

@@ -6,6 +6,10 @@ No weights ship with bike8d: `scripts/get_segmenter.py` assembles the export fro
 normalised as (x - 128) / 256; its first output is the foreground probability, and six 4-D outputs are
 the decoder's maps at strides 2, 4, ..., 64 (64 to 512 channels). Needs the `onnx` package (the `onnx`
 extra) to resize, ONNX Runtime to run.
+
+Any other frozen ONNX feature extractor with a square (1, 3, S, S) input and 4-D maps among its outputs
+serves the same way (scripts/get_detector.py --features: a COCO detector's decoder). An export for
+another input scaling says so in its metadata (NORMALISATION_KEYS: the mean and std of 0..255 RGB).
 """
 
 from __future__ import annotations
@@ -15,6 +19,7 @@ import os
 from bike8d.errors import Bike8dError
 
 MEAN, STD = 128.0, 256.0
+NORMALISATION_KEYS = ("bike8d.input_mean", "bike8d.input_std")  # metadata of exports not normalised as IS-Net
 SIZE_QUANTUM = 64  # IS-Net halves its input six times: a resized model's side is a multiple of this
 
 
@@ -71,7 +76,7 @@ def input_side(model, src: str | os.PathLike = "model") -> int:
 def feature_session(path: str | os.PathLike, size: int, strides: tuple[int, ...], threads: int = 0):
     """An ONNX Runtime session of the export at `path`, resized to `size` px if it is for another side,
     with the names and channels of its 4-D multi-channel outputs at `strides` (one a stride, in that
-    order). Returns (session, input name, output names, channels)."""
+    order). Returns (session, input name, output names, channels, (mean, std) of its input)."""
     import onnx
     import onnxruntime as ort
 
@@ -100,4 +105,18 @@ def feature_session(path: str | os.PathLike, size: int, strides: tuple[int, ...]
         opts.intra_op_num_threads = threads
     session = ort.InferenceSession(model.SerializeToString(), opts, providers=["CPUExecutionProvider"])
     names = [by_side[size // s][0] for s in strides]
-    return session, model.graph.input[0].name, names, [by_side[size // s][1] for s in strides]
+    return (session, model.graph.input[0].name, names, [by_side[size // s][1] for s in strides],
+            normalisation(model, path))
+
+
+def normalisation(model, src: str | os.PathLike = "model") -> tuple[float, float]:
+    """(mean, std) of the export's input in 0..255 RGB: its metadata's NORMALISATION_KEYS, else IS-Net's."""
+    props = {p.key: p.value for p in model.metadata_props}
+    try:
+        mean, std = (float(props.get(k, d)) for k, d in zip(NORMALISATION_KEYS, (MEAN, STD)))
+    except ValueError:
+        raise Bike8dError(f"{src}: metadata {NORMALISATION_KEYS} must be numbers, got "
+                          f"{[props.get(k) for k in NORMALISATION_KEYS]}") from None
+    if std <= 0:
+        raise Bike8dError(f"{src}: metadata {NORMALISATION_KEYS[1]} must be positive, got {std}")
+    return mean, std

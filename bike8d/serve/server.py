@@ -43,14 +43,17 @@ def _import_uvicorn():
 
 def build(model: str | None = None, data: str | None = None, detector: str | None = None,
           detector_layout: str = "auto", min_score: float = 0.3, fit_profile: str = "model"):
-    """The app with the model loaded (once): a checkpoint or run folder, else the shipped model."""
+    """The app with the model loaded (once): a checkpoint or run folder, else the shipped model; the
+    detector given, else the one scripts/get_detector.py built (photos.detector.default_detector)."""
     _import_uvicorn()
     from bike8d.serve.app import create_app, default_examples
 
-    det = None
-    if detector is not None:
-        from bike8d.photos.detector import OnnxDetector
+    from bike8d.photos.detector import OnnxDetector, default_detector
 
+    det = None
+    if detector is None and (detector := default_detector()) is not None:
+        log.info("boxes from the detector %s where none is given", detector)
+    if detector is not None:
         det = OnnxDetector(detector, detector_layout, score_threshold=min_score)
     return create_app(load_predictor(model), data=data, detector=det, examples=default_examples(),
                       profile=fit_profile)

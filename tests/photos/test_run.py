@@ -132,13 +132,6 @@ def test_single_photo_box_and_no_vis(tmp_path, tiny_model):
     assert not list(out.glob("*.png"))
 
 
-@pytest.fixture(autouse=True)
-def no_default_detector(tmp_path, monkeypatch):
-    """No test here sees a detector that scripts/get_detector.py built for this machine's user."""
-    monkeypatch.delenv("BIKE8D_DETECTOR", raising=False)
-    monkeypatch.setattr("bike8d.photos.detector.DEFAULT_DETECTOR", str(tmp_path / "no-detector.onnx"))
-
-
 def test_box_source_errors(tmp_path, tiny_model, capsys):
     photo(tmp_path / "a.jpg")
     photo(tmp_path / "b.jpg")
