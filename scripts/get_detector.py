@@ -12,7 +12,7 @@ include bicycle and person; github.com/610265158/mobilenetv3_centernet) for Tens
    leaves out (`patch_graph`);
 3. converts it to ONNX with tf2onnx, run by a Python that has TensorFlow and tf2onnx. bike8d depends on
    neither: without --tf-python the script makes a virtual environment for them in OUT/tf2onnx-venv
-   (pip install tensorflow-cpu tf2onnx; about 1.3 GB, once);
+   (pip install tensorflow-cpu tf2onnx; about 1.6 GB, once);
 4. wraps the export into the layout `--detector` reads as `nms` (`wrap`): input (1, 3, 512, 512) RGB
    in [0, 1] (the export takes (1, 512, 512, 3) in 0..255), output (1, 100, 6) rows x1, y1, x2, y2,
    score, class (0-based COCO-80) in input pixels;

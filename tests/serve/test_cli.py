@@ -57,3 +57,21 @@ def test_the_model_is_loaded_once(tiny_predictor, photos, monkeypatch):
         assert r.status_code == 200
     assert c.get("/api/suggest/a.jpg?box=5,5,50,50").status_code == 200
     assert loads == [path]
+
+
+def test_the_built_detector_serves_when_none_is_named(tiny_predictor, tmp_path, monkeypatch):
+    import numpy as np
+
+    from tests.photos.test_detector import export
+
+    path = tiny_predictor.meta["path"]
+    assert TestClient(server.build(model=path)).get("/api/info").json()["detector"] is False
+    rows = np.array([[[10, 20, 50, 60, 0.8, 1]]], np.float32)  # a bicycle, input 64 px
+    monkeypatch.setattr("bike8d.photos.detector.DEFAULT_DETECTOR", str(export(tmp_path, rows, 64)))
+    c = TestClient(server.build(model=path))
+    assert c.get("/api/info").json()["detector"] is True
+    r = c.post("/api/detect", files={"image": ("a.png", png_bytes(), "image/png")},
+               data={"box_kind": "bicycle"})
+    # photo 160 x 120 -> scale 0.4, 8 px of padding above: photo (25, 30) to (125, 130), clipped at 120
+    [box] = r.json()
+    assert r.status_code == 200 and np.allclose(box["bbox"], [25, 30, 100, 90], atol=1e-3)
