@@ -46,9 +46,8 @@ def build(model: str | None = None, data: str | None = None, detector: str | Non
     """The app with the model loaded (once): a checkpoint or run folder, else the shipped model; the
     detector given, else the one scripts/get_detector.py built (photos.detector.default_detector)."""
     _import_uvicorn()
-    from bike8d.serve.app import create_app, default_examples
-
     from bike8d.photos.detector import OnnxDetector, default_detector
+    from bike8d.serve.app import create_app, default_examples
 
     det = None
     if detector is None and (detector := default_detector()) is not None:
