@@ -410,15 +410,19 @@ def measure_segmenter(args, rows: list[dict], notes: list[str]) -> None:
 
 def measure_detector(args, rows: list[dict], notes: list[str]) -> None:
     """The detector on one 640 x 480 photo (what `predict --detector`, or predict with no boxes once
-    scripts/get_detector.py has run, adds an image), ONNX Runtime at --threads; the median of 20 calls."""
+    scripts/get_detector.py has run, adds an image), and with `--detector-tiles` on a 1242 x 375 street
+    frame (the whole frame and 5 tiles); ONNX Runtime at --threads, the median of 20 calls."""
     from bike8d.photos.detector import OnnxDetector
 
-    rgb = np.random.default_rng(0).integers(0, 256, (480, 640, 3), dtype=np.uint8)
+    rng = np.random.default_rng(0)
+    photo, street = (rng.integers(0, 256, (h, w, 3), dtype=np.uint8) for w, h in ((640, 480), (1242, 375)))
     for path in args.detector:
-        det = OnnxDetector(path, threads=args.threads)
-        ms = timed(lambda det=det: det(rgb), 20)
-        name = f"detector {os.path.basename(path)} ({det.size} px input), a photo"
-        rows.append(row(name, 1, None, None, ms))
+        for rgb, tiles in ((photo, False), (street, True)):
+            det = OnnxDetector(path, threads=args.threads, tiles=tiles)
+            ms = timed(lambda det=det, rgb=rgb: det(rgb), 20)
+            what = f"a {rgb.shape[1]} x {rgb.shape[0]} photo" + (", tiled" if tiles else "")
+            name = f"detector {os.path.basename(path)} ({det.size} px input), {what}"
+            rows.append(row(name, 1, None, None, ms))
     notes.append("detector: per photo, not per box: its boxes serve every bicycle in it")
 
 

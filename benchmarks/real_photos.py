@@ -313,6 +313,8 @@ def main() -> None:
     ap.add_argument("--detector", default=None,
                     help="no box given: each photo's boxes from this ONNX detector (`predict --detector`)")
     ap.add_argument("--min-score", type=float, default=0.3, help="the detector's score threshold")
+    ap.add_argument("--detector-tiles", action=argparse.BooleanOptionalAction, default=False,
+                    help="the detector also on square tiles of wide photos (photos.detector.tiles)")
     ap.add_argument("--rescore", metavar="OUT_EARLIER",
                     help="no model run: score an earlier --out's predictions again (e.g. other --labels)")
     args = ap.parse_args()
@@ -355,6 +357,7 @@ def main() -> None:
     metrics, tiles = {"model": pred.meta.get("path"), "fit_profile": args.fit_profile,
                       "segmenter": args.segmenter, "fov": args.fov, "detector": args.detector,
                       "min_score": args.min_score if args.detector else None,
+                      "detector_tiles": args.detector_tiles if args.detector else None,
                       "split": args.split, "flip": args.flip, "set": args.set, "labels": args.labels,
                       "photos": len(images)}, []
     for kind, field in KINDS.items():
@@ -403,7 +406,7 @@ def detected(args, photos: dict, anns: list[dict]) -> dict:
     bicycle (`unmatched`: false detections, or bicycles the dev set does not label, e.g. parked far off)."""
     from bike8d.photos.detector import OnnxDetector
 
-    det = OnnxDetector(args.detector, score_threshold=args.min_score)
+    det = OnnxDetector(args.detector, score_threshold=args.min_score, tiles=args.detector_tiles)
     found = {kind: {"boxes": [None] * len(anns), "iou": [], "missed": [], "unmatched": 0} for kind in KINDS}
     for image_id, photo in photos.items():
         bikes, persons = det(photo.rgb)

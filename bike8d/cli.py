@@ -73,6 +73,7 @@ def _predict(args):
         detections=args.detections,
         detector=args.detector,
         detector_layout=args.detector_layout,
+        detector_tiles=args.detector_tiles,
         min_score=args.min_score,
         model=args.model,
         K=parse_intrinsics(args.intrinsics) if args.intrinsics else None,
@@ -98,7 +99,8 @@ def _serve(args):
     from bike8d.serve.server import serve
 
     serve(args.host, args.port, model=args.model, data=args.data, detector=args.detector,
-          detector_layout=args.detector_layout, min_score=args.min_score, fit_profile=args.fit_profile)
+          detector_layout=args.detector_layout, detector_tiles=args.detector_tiles, min_score=args.min_score,
+          fit_profile=args.fit_profile)
 
 
 def _train(args):
@@ -217,6 +219,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--detector", default=None, metavar="MODEL.onnx",
                    help="boxes from a COCO-class ONNX detector (YOLOv8, YOLOX, NMS layouts: docs/predict.md)")
     s.add_argument("--detector-layout", default="auto", choices=["auto", "yolov8", "yolox", "nms"])
+    s.add_argument("--detector-tiles", action="store_true",
+                   help="the detector also on square tiles of wide photos: finds small, distant bicycles")
     s.add_argument("--min-score", type=float, default=0.3, help="detector / detections score threshold")
     s.add_argument("--model", default=None, metavar="CKPT_OR_RUN",
                    help="checkpoint file, run folder or the name of a model shipped with bike8d: "
@@ -260,6 +264,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--detector", default=None, metavar="MODEL.onnx",
                    help="boxes from a COCO-class ONNX detector")
     s.add_argument("--detector-layout", default="auto", choices=["auto", "yolov8", "yolox", "nms"])
+    s.add_argument("--detector-tiles", action="store_true",
+                   help="the detector also on square tiles of wide photos: finds small, distant bicycles")
     s.add_argument("--min-score", type=float, default=0.3, help="detector score threshold")
     s.add_argument("--fit-profile", choices=("model", "photo"), default="model",  # photos.profiles.PROFILES
                    help="the test-time fit of `bike8d predict --fit-profile` for every photo served")

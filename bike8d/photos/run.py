@@ -49,6 +49,7 @@ class PredictOptions:
     detections: str | None = None
     detector: str | None = None
     detector_layout: str = "auto"
+    detector_tiles: bool = False  # the detector also on square tiles of wide photos (photos.detector.tiles)
     min_score: float = 0.3
     model: str | None = None  # checkpoint or run folder; None: the shipped model
     K: np.ndarray | None = None
@@ -176,7 +177,8 @@ def predict_photos(paths: list[str], out: str | os.PathLike, opts: PredictOption
     if opts.detector is not None:
         from bike8d.photos.detector import OnnxDetector
 
-        detector = OnnxDetector(opts.detector, opts.detector_layout, score_threshold=opts.min_score)
+        detector = OnnxDetector(opts.detector, opts.detector_layout, score_threshold=opts.min_score,
+                                tiles=opts.detector_tiles)
     profile = fit_profile(opts.fit_profile)
     kw = dict(batch_size=opts.batch_size, flip=opts.flip)
     predictor = Predictor.from_checkpoint(opts.model, **kw) if opts.model else Predictor.from_pretrained(**kw)

@@ -42,7 +42,8 @@ def _import_uvicorn():
 
 
 def build(model: str | None = None, data: str | None = None, detector: str | None = None,
-          detector_layout: str = "auto", min_score: float = 0.3, fit_profile: str = "model"):
+          detector_layout: str = "auto", min_score: float = 0.3, fit_profile: str = "model",
+          detector_tiles: bool = False):
     """The app with the model loaded (once): a checkpoint or run folder, else the shipped model; the
     detector given, else the one scripts/get_detector.py built (photos.detector.default_detector)."""
     _import_uvicorn()
@@ -53,7 +54,7 @@ def build(model: str | None = None, data: str | None = None, detector: str | Non
     if detector is None and (detector := default_detector()) is not None:
         log.info("boxes from the detector %s where none is given", detector)
     if detector is not None:
-        det = OnnxDetector(detector, detector_layout, score_threshold=min_score)
+        det = OnnxDetector(detector, detector_layout, score_threshold=min_score, tiles=detector_tiles)
     return create_app(load_predictor(model), data=data, detector=det, examples=default_examples(),
                       profile=fit_profile)
 

@@ -99,3 +99,35 @@ def test_unexpected_outputs_and_files_refused(tmp_path):
         OnnxDetector(tmp_path / "junk.onnx")
     with pytest.raises(Bike8dError, match="no such file"):
         OnnxDetector(tmp_path / "none.onnx")
+
+
+def test_tiles_cover_a_wide_or_tall_photo_with_overlapping_squares():
+    from bike8d.photos.detector import tiles
+
+    assert tiles(640, 600) == []  # about square: the whole photo is the tile
+    t = tiles(1242, 375)
+    assert [x for x, _, _ in t] == [0, 217, 434, 650, 867] and {(y, s) for _, y, s in t} == {(0, 375)}
+    assert t[-1][0] + 375 == 1242 and all(b[0] - a[0] <= 375 * 2 / 3 for a, b in zip(t, t[1:]))
+    assert tiles(375, 1242)[1] == (0, 217, 375)  # tall: along y
+
+
+def test_tiled_detection_keeps_what_a_tile_sees_whole(tmp_path):
+    from bike8d.photos.detector import tiles
+
+    det = OnnxDetector(export(tmp_path, np.zeros((1, 1, 6), np.float32), 64, "n.onnx"), layout="nms",
+                       tiles=True)
+    photo = np.zeros((64, 128, 3), np.uint8)
+    assert tiles(128, 64) == [(0, 0, 64), (32, 0, 64), (64, 0, 64)]
+
+    def fake(rgb):  # nothing in the whole photo; in each 64 px tile a bicycle and one cut by its right edge
+        if rgb.shape[1] != 64:
+            return np.zeros((0, 4)), np.zeros(0), np.zeros(0, int)
+        return np.array([[10.0, 10, 20, 20], [50, 10, 64, 20]]), np.array([0.9, 0.8]), np.array([1, 1])
+
+    det._detect = fake
+    bikes, persons = det(photo)
+    xs = sorted(b.xywh[0] for b in bikes)
+    # each tile's whole bicycle at its offset; the cut one only where the tile's right edge is the photo's
+    assert xs == [10, 42, 74, 114] and not persons
+    det.tiles = False
+    assert det(photo) == ([], [])

@@ -179,6 +179,13 @@ def test_the_built_detector_is_used_when_no_boxes_are_given(tmp_path, tiny_model
     [p] = json.loads((out / "predictions.json").read_text())
     assert np.allclose(p["bbox"], [20, 40, 80, 80]) and p["score"] == pytest.approx(0.8)
     assert json.loads((out / "run.json").read_text())["box_source"] == "--detector"
+    # --detector-tiles reaches the detector: on a wide photo each of its 4 tiles sees the bicycle too
+    photo(tmp_path / "wide.jpg", size=(256, 96))
+    wide = ["predict", str(tmp_path / "wide.jpg"), "--out", str(out), "--model", str(tiny_model), "--no-vis",
+            "--box-kind", "bicycle", "--detector", str(det)]
+    assert main(wide) == 0 and len(json.loads((out / "predictions.json").read_text())) == 1
+    assert main([*wide, "--detector-tiles"]) == 0
+    assert len(json.loads((out / "predictions.json").read_text())) > 1
     monkeypatch.setenv("BIKE8D_DETECTOR", str(tmp_path / "gone.onnx"))  # a named one must exist
     assert main(args) == 2
     assert "$BIKE8D_DETECTOR " in (err := capsys.readouterr().err) and "gone.onnx: no such file" in err
