@@ -5,7 +5,7 @@ with random weights.
 
     python benchmarks/infer_speed.py [--config configs/cpu.yaml | --checkpoint RUN] [--frames 30] \
         [--threads 2] [--paper-config configs/paper.yaml] [--paper-frames 3] \
-        [--no-paper] [--no-onnx] [--no-paper-onnx] [--out speed.json]
+        [--no-paper] [--no-onnx] [--no-paper-onnx] [--keypoint-model CKPT --no-onnx] [--out speed.json]
 
 Every number is the median of --frames timed calls after warm-up calls, in ms per image (one box is
 one image: a batch-16 call's time / 16). Inputs: one random 512 x 512 uint8 image (the SPEC camera's
@@ -223,7 +223,16 @@ def scene(n: int) -> tuple[np.ndarray, np.ndarray]:
 
 
 def default_network(args) -> tuple[Bike8dNet, str]:
-    """--checkpoint, else the shipped model, else --config with random weights; -> (net, where from)."""
+    """--checkpoint, else the shipped model, else --config with random weights, with --keypoint-model's
+    2D keypoints where given (Bike8dNet.keypoints_from); -> (net, where from)."""
+    net, where = _default_network(args)
+    if args.keypoint_model:
+        net.keypoints_from(load_model(args.keypoint_model)[0])
+        where += f", keypoints from {args.keypoint_model}"
+    return net, where
+
+
+def _default_network(args) -> tuple[Bike8dNet, str]:
     if args.checkpoint:
         return load_model(args.checkpoint)[0], f"checkpoint {args.checkpoint}"
     if default_weights().is_file():
@@ -522,11 +531,15 @@ def main() -> None:
     ap.add_argument("--flip", action="store_true", help="also time the Predictor with the flip test")
     ap.add_argument("--no-paper-onnx", action="store_true", help="skip ONNX Runtime for the paper network")
     ap.add_argument("--out", default=None, help="also write the numbers to this JSON file")
+    ap.add_argument("--keypoint-model", default=None, metavar="CKPT_OR_RUN",
+                    help="time the network with a second model's 2D keypoints (predict --keypoint-model)")
     ap.add_argument("--detector", default=None, metavar="ONNX", nargs="+",
                     help="also time these ONNX detectors (scripts/get_detector.py) on a photo")
     ap.add_argument("--segmenter", default=None, metavar="ONNX", nargs="+",
                     help="also time these IS-Net segmenters (scripts/get_segmenter.py) on a photo")
     args = ap.parse_args()
+    if args.keypoint_model and not args.no_onnx:
+        ap.error("--keypoint-model: the paired networks are timed in torch only; add --no-onnx")
     torch.set_num_threads(args.threads)
     rows: list[dict] = []
     notes: list[str] = []

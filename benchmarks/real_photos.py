@@ -290,6 +290,8 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--data", help="the dev set folder (scripts/real_dev.py --out)")
     ap.add_argument("--model", default=None, help="checkpoint or run folder (default: the shipped model)")
+    ap.add_argument("--keypoint-model", default=None,
+                    help="a second model whose 2D keypoints the fit explains (`predict --keypoint-model`)")
     ap.add_argument("--out")
     ap.add_argument("--compare", nargs=2, metavar=("OUT_A", "OUT_B"),
                     help="only compare two earlier outputs of the same bicycles (paired bootstrap)")
@@ -340,7 +342,7 @@ def main() -> None:
     images = {im["id"]: im for im in doc["images"] if im["id"] in used}
     if args.rescore:
         return rescore(args, anns, images, earlier)
-    kw = {"flip": args.flip or None}  # None: the model's own setting
+    kw = {"flip": args.flip or None, "keypoint_model": args.keypoint_model}  # flip None: the model's own
     pred = Predictor.from_checkpoint(args.model, **kw) if args.model else Predictor.from_pretrained(**kw)
     profile = fit_profile(args.fit_profile)
     pred.model.cfg = inference_overrides(with_profile(pred.model.cfg, profile), args.set)
@@ -354,7 +356,8 @@ def main() -> None:
         seen = {i: seg.suppress(rgb, cached_mask(seg, rgb, args.masks, images[i]["file_name"]))
                 for i, rgb in seen.items()}
     found = detected(args, photos, anns) if args.detector else None
-    metrics, tiles = {"model": pred.meta.get("path"), "fit_profile": args.fit_profile,
+    metrics, tiles = {"model": pred.meta.get("path"), "keypoint_model": pred.meta.get("keypoint_model"),
+                      "fit_profile": args.fit_profile,
                       "segmenter": args.segmenter, "fov": args.fov, "detector": args.detector,
                       "min_score": args.min_score if args.detector else None,
                       "detector_tiles": args.detector_tiles if args.detector else None,

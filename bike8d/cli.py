@@ -76,6 +76,7 @@ def _predict(args):
         detector_tiles=args.detector_tiles,
         min_score=args.min_score,
         model=args.model,
+        keypoint_model=args.keypoint_model,
         K=parse_intrinsics(args.intrinsics) if args.intrinsics else None,
         fov=args.fov,
         camera=camera,
@@ -225,6 +226,9 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--model", default=None, metavar="CKPT_OR_RUN",
                    help="checkpoint file, run folder or the name of a model shipped with bike8d: "
                    "wild (camera-aware, for calibrated cameras: --camera) or default (the default)")
+    s.add_argument("--keypoint-model", default=None, metavar="CKPT_OR_RUN",
+                   help="a second model whose 2D keypoints the test-time fit explains in place of --model's "
+                   "own (docs/predict.md, \"Keypoints from a second model\")")
     s.add_argument("--intrinsics", default=None, metavar="FX,FY,CX,CY", help="camera intrinsics, pixels")
     s.add_argument("--fov", type=float, default=None, metavar="DEG", help="horizontal field of view")
     s.add_argument("--camera", default=None, metavar="FILE",
@@ -300,6 +304,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--box-kind", choices=("cyclist", "bicycle", "either"), default="cyclist",
                    help="the box each sample is read with: bicycle and rider (bbox, the default), the "
                    "bicycle alone (bbox_bicycle, a COCO detector's), or either, one of the two per sample")
+    s.add_argument("--keypoint-model", default=None, metavar="CKPT_OR_RUN",
+                   help="a second model whose 2D keypoints the fit explains (as `bike8d predict`)")
     s.add_argument("--box-noise", type=float, default=0.0, metavar="X",
                    help="detector-like jitter of that box (1: scale +-15 %%, centre +-10 %% of the side, "
                    "aspect; rendered sets only; seeded per sample)")

@@ -148,6 +148,7 @@ def evaluate_checkpoint(
     fit_profile: str = "model",
     box_kind: str = "cyclist",
     box_noise: float = 0.0,
+    keypoint_model=None,
 ) -> dict:
     """Predict `split` ("all": every sample) of dataset `data` with `checkpoint` (file or run folder); write
     OUT/predictions.json
@@ -157,10 +158,13 @@ def evaluate_checkpoint(
     "procedural" (the same scenes for every checkpoint), or a folder of photos; seeded per sample.
     `fit_profile`: photos.profiles' model.fit_* settings first (the samples keep their own cameras), then
     `overrides`. `box_kind`, `box_noise`: the boxes the samples are read with (eval_dataset; recorded in
-    metrics.json as "boxes"). Returns the metrics."""
+    metrics.json as "boxes"). `keypoint_model`: a second checkpoint whose 2D keypoints the fit explains
+    (Bike8dNet.keypoints_from; recorded in metrics.json). Returns the metrics."""
     from bike8d.photos import profiles
 
     model, meta = load_model(checkpoint, device)
+    if keypoint_model is not None:
+        model.keypoints_from(load_model(keypoint_model, device)[0])
     cfg = profiles.with_profile(model.cfg, profiles.fit_profile(fit_profile))
     model.cfg = inference_overrides(cfg, list(overrides))
     if fit is not None:
@@ -186,6 +190,8 @@ def evaluate_checkpoint(
 
     metrics = compute_metrics(ground_truth(data), preds, split)
     metrics["boxes"] = {"kind": box_kind, "noise": box_noise}
+    if keypoint_model is not None:
+        metrics["keypoint_model"] = str(keypoint_model)
     write_json_atomic(Path(out) / "predictions.json", preds)
     write_json_atomic(Path(out) / "metrics.json", metrics)
     log.info("evaluated %d samples of %s (%s) with %s -> %s", len(preds), data, split, meta["path"], out)
@@ -203,7 +209,7 @@ def evaluate_from_cli(args) -> None:
     m = evaluate_checkpoint(
         args.checkpoint, args.data, args.out, split=args.split, fit=parse_fit(args.fit), overrides=args.set,
         backgrounds=args.backgrounds, fit_profile=args.fit_profile, box_kind=args.box_kind,
-        box_noise=args.box_noise,
+        box_noise=args.box_noise, keypoint_model=args.keypoint_model,
     )
     mae = m.get("mae", {})
     print(f"n={m.get('n')} " + " ".join(f"{k}={v:.3g}" for k, v in mae.items() if isinstance(v, float)))

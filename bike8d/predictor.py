@@ -144,12 +144,18 @@ class Predictor:
     """A trained network on the CPU (or `device`) for images and boxes from any 2D detector."""
 
     def __init__(self, model, meta: dict | None = None, device: str | torch.device = "cpu",
-                 batch_size: int = 16, flip: bool | None = None):
-        """flip: the flip test (None: the model's model.fit_flip)."""
+                 batch_size: int = 16, flip: bool | None = None, keypoint_model=None):
+        """flip: the flip test (None: the model's model.fit_flip). keypoint_model: a checkpoint, run
+        folder or shipped name whose 2D keypoints this model's test-time fit explains in place of its own
+        (Bike8dNet.keypoints_from; docs/predict.md, "Keypoints from a second model")."""
         self.model = model.to(device).eval()
         self.flip = model.cfg.fit_flip if flip is None else bool(flip)
-        self.meta = meta or {}
+        self.meta = dict(meta or {})
         self.device = torch.device(device)
+        if keypoint_model is not None:
+            other, other_meta = load_model(keypoint_model, device)
+            self.model.keypoints_from(other.to(device))
+            self.meta["keypoint_model"] = other_meta.get("path", str(keypoint_model))
         self.batch_size = batch_size
 
     @classmethod

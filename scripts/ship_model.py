@@ -15,7 +15,9 @@ or RNG, so it is small and rebuilds its network from its own config; `--half` st
 float16 (half the bytes; read back as float32). NAME.json holds the commands that made it, the commit
 they ran at, the training time and samples (a run folder's), and the validation metrics (the run's own,
 or `--metrics`: a `bike8d evaluate` metrics.json; `--metrics-random` one on random cameras).
-`--set model.fit_*=V` changes the shipped config's test-time fit (not the weights). `--reship` applies
+`--set model.fit_*=V` changes the shipped config's test-time fit (not the weights); `--isnet-model PATH`
+names a frozen ONNX encoder (model.encoder isnet or conv+isnet) where its users will have it, `~` allowed,
+as the file is never shipped. `--reship` applies
 such a change to a model already shipped: same weights and training provenance, the change recorded
 under "inference_changes" with its reason, the validation (`bike8d evaluate` metrics.json, measured
 with the change) and real-photo numbers replaced.
@@ -39,11 +41,17 @@ from bike8d.model.config import to_dict
 VALIDATION_KEYS = ("n", "mae", "mae_sym", "add", "ar3d", "recall")
 
 
-def shipped_config(meta: dict, items: list[str]) -> dict:
-    """The checkpoint's run config with --set model.fit_* changes applied."""
+def shipped_config(meta: dict, items: list[str], isnet_model: str | None = None) -> dict:
+    """The checkpoint's run config with --set model.fit_* changes applied, and with --isnet-model the
+    frozen encoder's file named where its users will have it (the run's names the trainer's machine)."""
     config = dict(meta["config"])
     if items:
         config["model"] = to_dict(inference_overrides(model_config(meta), items))
+    if isnet_model is not None:
+        if config["model"].get("encoder") not in ("isnet", "conv+isnet"):
+            raise SystemExit(f"--isnet-model: the model's encoder is {config['model'].get('encoder')!r}, "
+                             "not isnet or conv+isnet")
+        config["model"] = {**config["model"], "isnet_model": isnet_model}
     return config
 
 
@@ -81,6 +89,9 @@ def main() -> None:
     ap.add_argument("--set", action="append", default=[], metavar="model.fit_KEY=VALUE",
                     help="change the shipped config's test-time fit (repeatable)")
     ap.add_argument("--reship", action="store_true", help="apply --set to the model already shipped")
+    ap.add_argument("--isnet-model", default=None, metavar="PATH",
+                    help="a frozen ONNX encoder's file as its users will have it, e.g. "
+                    "~/.cache/bike8d/detector/centernet-features.onnx (model.isnet_model)")
     ap.add_argument("--metrics", help="`bike8d evaluate` metrics.json of the model as shipped (paper camera; "
                     "with --reship measured with the change); a run folder's own by default")
     ap.add_argument("--metrics-random", help="`bike8d evaluate` metrics.json on random cameras, to record")
@@ -127,7 +138,7 @@ def main() -> None:
         prov["inference_changes"] = [{"made": today, "set": args.set, "why": "set when shipped"}]
     if args.real_benchmark:
         prov["real_photos"] = json.loads(Path(args.real_benchmark).read_text())
-    write(args.name, model, meta, shipped_config(meta, args.set), prov, args.half)
+    write(args.name, model, meta, shipped_config(meta, args.set, args.isnet_model), prov, args.half)
 
 
 if __name__ == "__main__":

@@ -133,7 +133,7 @@ def test_the_camera_aware_model_is_shipped_and_reads_any_camera(held_out_random)
 def test_an_unknown_shipped_name_is_refused_with_the_known_ones():
     from bike8d.errors import Bike8dError
 
-    with pytest.raises(Bike8dError, match=r"nope.safetensors is missing \(shipped: default, wild"):
+    with pytest.raises(Bike8dError, match=r"nope.safetensors is missing \(shipped: default, keypoints, wild"):
         Predictor.from_pretrained(name="nope")
 
 
@@ -148,3 +148,48 @@ def test_the_two_models_picture(held_out_random, tmp_path):
     assert (w, h) in ((2 * mod.HEIGHT, 2 * mod.HEIGHT), (2 * mod.HEIGHT, mod.HEIGHT))
     with pytest.raises(SystemExit, match="no frame"):
         mod.main(["--data", root, "--out", str(tmp_path / "none.jpg"), "--elevation", "89"])
+
+
+def fake_detector_features(path, size=192):
+    """An ONNX file shaped as scripts/get_detector.py --features writes it (maps of 128, 192 and 256
+    channels at strides 4, 8, 16 of a size x size input, the metadata's input scaling) with made-up
+    weights: enough to load and run the shipped `keypoints` model, not to judge it."""
+    import onnx
+    import torch
+
+    class Maps(torch.nn.Module):
+        def __init__(self):
+            super().__init__()
+            torch.manual_seed(0)
+            self.c = torch.nn.ModuleList(torch.nn.Conv2d(3, c, 1) for c in (128, 192, 256))
+
+        def forward(self, x):
+            return tuple(torch.relu(conv(torch.nn.functional.avg_pool2d(x, s)))
+                         for conv, s in zip(self.c, (4, 8, 16)))
+
+    torch.onnx.export(Maps(), torch.zeros(1, 3, size, size), str(path), input_names=["images"],
+                      output_names=["s4", "s8", "s16"], dynamo=False)
+    model = onnx.load(str(path))
+    onnx.helper.set_model_props(model, {"bike8d.input_mean": "0", "bike8d.input_std": "255"})
+    onnx.save(model, str(path))
+    return path
+
+
+def test_the_keypoint_model_needs_the_detector_maps_then_changes_the_answer(tmp_path, monkeypatch):
+    from bike8d.errors import Bike8dError
+
+    pytest.importorskip("onnxruntime")
+    monkeypatch.setenv("HOME", str(tmp_path))  # no ~/.cache/bike8d/detector/centernet-features.onnx here
+    monkeypatch.delenv("BIKE8D_ISNET_MODEL", raising=False)
+    prov = json.loads(shipped_weights("keypoints").with_suffix(".json").read_text())
+    assert prov["config"]["model"]["isnet_model"] == "~/.cache/bike8d/detector/centernet-features.onnx"
+    assert prov["weights_dtype"] == "float16" and len(prov["commit"]) == 40
+    missing = r"centernet-features.onnx.*no such file.*get_detector.py --features"
+    with pytest.raises(Bike8dError, match=missing):
+        Predictor.from_pretrained(keypoint_model="keypoints")
+    monkeypatch.setenv("BIKE8D_ISNET_MODEL", str(fake_detector_features(tmp_path / "maps.onnx")))
+    paired, alone = Predictor.from_pretrained(keypoint_model="keypoints"), Predictor.from_pretrained()
+    assert paired.meta["keypoint_model"].endswith("keypoints.safetensors")
+    rgb = np.random.default_rng(0).integers(0, 255, (240, 320, 3), dtype=np.uint8)
+    a, b = (p.predict(rgb, [[40, 40, 200, 150]])[0] for p in (alone, paired))
+    assert not np.allclose(a["keypoints_2d"], b["keypoints_2d"])  # the second model's keypoints

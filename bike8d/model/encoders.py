@@ -240,7 +240,7 @@ ISNET_ENV = "BIKE8D_ISNET_MODEL"  # the IS-Net export to use where a checkpoint'
 
 
 def _build_isnet(cfg: NetworkConfig) -> Encoder:
-    path = cfg.isnet_model
+    path = os.path.expanduser(cfg.isnet_model)  # a shipped model names the file in the user's home
     if not os.path.isfile(path) and os.environ.get(ISNET_ENV):  # a checkpoint trained on another machine
         path = os.environ[ISNET_ENV]
     return IsNetEncoder(path, cfg.crop_size)

@@ -82,8 +82,9 @@ def feature_session(path: str | os.PathLike, size: int, strides: tuple[int, ...]
 
     path = os.fspath(path)
     if not os.path.isfile(path):
-        raise Bike8dError(f"model.isnet_model {path!r}: no such file (scripts/get_segmenter.py fetches one; "
-                          "for a checkpoint trained elsewhere set BIKE8D_ISNET_MODEL to its path here)")
+        raise Bike8dError(f"model.isnet_model {path!r}: no such file (scripts/get_segmenter.py fetches "
+                          "IS-Net, scripts/get_detector.py --features the detector's maps; for a checkpoint "
+                          "trained elsewhere set BIKE8D_ISNET_MODEL to its path here)")
     try:
         model = onnx.load(path)
     except Exception as e:  # noqa: BLE001 - any parse failure is the same user error

@@ -138,6 +138,27 @@ class Bike8dNet(nn.Module):
         self.dec_t, self.dec_aux = dec_t, dec_aux
         self.bicycle = bicycle
 
+    keypoint_net: Bike8dNet | None = None  # keypoints_from: another network's Dec_2DK in this one's answer
+    KEYPOINT_OUTPUTS = ("kp2d", "heatmap", "pair_near")  # what keypoints_from takes from the other network
+    KEYPOINT_COMPATIBLE = ("crop_size", "image_size", "keypoint_head", "keypoint_pairs", "camera_aware",
+                           "perspective_crop")
+
+    def keypoints_from(self, other: Bike8dNet | None) -> None:
+        """At inference, answer with `other`'s 2D keypoints (its Dec_2DK: KEYPOINT_OUTPUTS) in place of this
+        network's own; pose, articulation and shape stay this network's, so its test-time fit explains the
+        other network's keypoints with its own pose as the prior (docs/predict.md, "Keypoints from a
+        second model"). `other` is not a submodule: neither its weights nor its config go into this
+        network's checkpoints. None: this network's own keypoints again. Both must read the same inputs and
+        name their keypoints alike (KEYPOINT_COMPATIBLE)."""
+        if other is not None:
+            for key in self.KEYPOINT_COMPATIBLE:
+                mine, theirs = getattr(self.cfg, key), getattr(other.cfg, key)
+                if mine != theirs:
+                    raise Bike8dError(f"keypoints from another model: model.{key} is {theirs!r} there, "
+                                      f"{mine!r} here; the two must agree")
+            other.eval()
+        self.__dict__["keypoint_net"] = other  # a plain attribute, not a registered submodule
+
     # Module groups a real (2D-only) batch trains (paper: A_T, Dec_aux, A_K, L_K, Dec_2DK; trainable
     # encoders belong to their branch's ViT_K / ViT_T and train with it).
     REAL_GROUPS = ("encoder_k", "encoder_t", "adaptor_k", "l_k", "dec_2dk", "adaptor_t", "dec_aux")
@@ -261,6 +282,9 @@ class Bike8dNet(nn.Module):
             keypoints_3d=bike.keypoints_3d,
             heading=bike.heading,
         )
+        if self.keypoint_net is not None:  # its Dec_2DK only: a real batch's forward stops there
+            theirs = self.keypoint_net(crop, image, box_info, real=True, camera=camera)
+            out.update({k: theirs[k] for k in self.KEYPOINT_OUTPUTS if k in theirs})
         return out
 
     def read(self, crop, image, box_info, camera: dict, box: torch.Tensor, flip: bool = False,

@@ -50,6 +50,7 @@ class PredictOptions:
     detector: str | None = None
     detector_layout: str = "auto"
     detector_tiles: bool = False  # the detector also on square tiles of wide photos (photos.detector.tiles)
+    keypoint_model: str | None = None  # a second model's 2D keypoints for the fit (Bike8dNet.keypoints_from)
     min_score: float = 0.3
     model: str | None = None  # checkpoint or run folder; None: the shipped model
     K: np.ndarray | None = None
@@ -180,7 +181,7 @@ def predict_photos(paths: list[str], out: str | os.PathLike, opts: PredictOption
         detector = OnnxDetector(opts.detector, opts.detector_layout, score_threshold=opts.min_score,
                                 tiles=opts.detector_tiles)
     profile = fit_profile(opts.fit_profile)
-    kw = dict(batch_size=opts.batch_size, flip=opts.flip)
+    kw = dict(batch_size=opts.batch_size, flip=opts.flip, keypoint_model=opts.keypoint_model)
     predictor = Predictor.from_checkpoint(opts.model, **kw) if opts.model else Predictor.from_pretrained(**kw)
     predictor.model.cfg = with_profile(predictor.model.cfg, profile)
     if opts.fit_camera is not None:
@@ -225,7 +226,8 @@ def predict_photos(paths: list[str], out: str | os.PathLike, opts: PredictOption
     run.flush()
     write_json_atomic(out / "predictions.json", run.predictions)
     box_source = ["--box", "--detections", "--detector"][sources.index(True)]
-    summary = {"model": predictor.meta.get("path"), "fit_profile": opts.fit_profile,
+    summary = {"model": predictor.meta.get("path"), "keypoint_model": predictor.meta.get("keypoint_model"),
+               "fit_profile": opts.fit_profile,
                "segmenter": opts.segmenter, "box_source": box_source,
                "box_kind": opts.box_kind, "images": run.images, "errors": run.errors}
     write_json_atomic(out / "run.json", summary, indent=1)

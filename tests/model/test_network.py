@@ -389,3 +389,40 @@ def test_blend_interpolates_weights_and_refuses_other_networks(tmp_path):
     with pytest.raises(Bike8dError, match="blend weight 1.5"):
         blend_checkpoints(A, B, 1.5, X)
     assert not os.path.exists(X)
+
+
+def test_keypoints_from_another_network_replace_only_its_2d_keypoints(tmp_path):
+    from bike8d.predictor import Predictor
+    from tests.photos.test_run import MODEL
+
+    cfg = update(NetworkConfig(), MODEL, "test")
+    torch.manual_seed(0)
+    a = build_network(cfg, KMU).eval()
+    torch.manual_seed(1)
+    b = build_network(cfg, KMU).eval()
+    x = inputs(2, cfg)
+    with torch.no_grad():
+        own, theirs = a(*x), b(*x)
+        a.keypoints_from(b)
+        mixed = a(*x)
+    for k in mixed:
+        want = theirs[k] if k in ("kp2d", "heatmap", "pair_near") else own[k]
+        assert torch.equal(mixed[k], want), k
+    assert not torch.equal(own["kp2d"], theirs["kp2d"])
+    assert set(a.state_dict()) == set(b.state_dict())  # b is no submodule: a's checkpoints stay a's
+    a.keypoints_from(None)
+    with torch.no_grad():
+        assert torch.equal(a(*x)["kp2d"], own["kp2d"])
+    with pytest.raises(Bike8dError, match="model.crop_size is 64 there, 32 here"):
+        a.keypoints_from(build_network(update(NetworkConfig(), {**MODEL, "crop_size": 64}, "test"), KMU))
+    # through the Predictor: the fit now explains b's keypoints, so the pose's answer moves
+    path_a, path_b = tmp_path / "a.safetensors", tmp_path / "b.safetensors"
+    save_checkpoint(path_a, a, {"model": MODEL})
+    save_checkpoint(path_b, b, {"model": MODEL})
+    rgb = np.random.default_rng(0).integers(0, 255, (120, 160, 3), dtype=np.uint8)
+    alone = Predictor.from_checkpoint(path_a).predict(rgb, [[10, 10, 100, 80]])[0]
+    paired = Predictor.from_checkpoint(path_a, keypoint_model=path_b)
+    both = paired.predict(rgb, [[10, 10, 100, 80]])[0]
+    assert paired.meta["keypoint_model"] == str(path_b)
+    assert not np.allclose(alone["keypoints_2d"], both["keypoints_2d"])
+    assert not np.allclose(alone["keypoints_3d"], both["keypoints_3d"])

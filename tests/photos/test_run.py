@@ -191,6 +191,23 @@ def test_the_built_detector_is_used_when_no_boxes_are_given(tmp_path, tiny_model
     assert "$BIKE8D_DETECTOR " in (err := capsys.readouterr().err) and "gone.onnx: no such file" in err
 
 
+def test_a_second_model_for_the_keypoints(tmp_path, tiny_model):
+    photo(tmp_path / "a.jpg")
+    out = tmp_path / "o"
+    base = ["predict", str(tmp_path / "a.jpg"), "--box", "10,10,100,80", "--out", str(out), "--no-vis",
+            "--model", str(tiny_model)]
+    assert main(base) == 0
+    alone = json.loads((out / "predictions.json").read_text())[0]
+    torch.manual_seed(5)
+    other = tmp_path / "other.safetensors"
+    save_checkpoint(other, build_network(update(NetworkConfig(), MODEL, "test"),
+                                         torch.tensor(BASE_KEYPOINTS, dtype=torch.float32)), {"model": MODEL})
+    assert main([*base, "--keypoint-model", str(other)]) == 0
+    paired = json.loads((out / "predictions.json").read_text())[0]
+    assert json.loads((out / "run.json").read_text())["keypoint_model"] == str(other)
+    assert not np.allclose(alone["keypoints_2d"], paired["keypoints_2d"])
+
+
 def test_a_coco_dataset_gives_its_image_ids(tmp_path, tiny_model):
     photo(tmp_path / "a.jpg")
     photo(tmp_path / "b.jpg", seed=2)
