@@ -99,7 +99,8 @@ def _predict(args):
 def _serve(args):
     from bike8d.serve.server import serve
 
-    serve(args.host, args.port, model=args.model, data=args.data, detector=args.detector,
+    serve(args.host, args.port, model=args.model, keypoint_model=args.keypoint_model, data=args.data,
+          detector=args.detector,
           detector_layout=args.detector_layout, detector_tiles=args.detector_tiles, min_score=args.min_score,
           fit_profile=args.fit_profile)
 
@@ -262,6 +263,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--model", default=None, metavar="CKPT_OR_RUN",
                    help="checkpoint file, run folder or the name of a model shipped with bike8d: "
                    "wild (camera-aware, for calibrated cameras: --camera) or default (the default)")
+    s.add_argument("--keypoint-model", default=None, metavar="CKPT_OR_RUN",
+                   help="a second model whose 2D keypoints the fit explains (as `bike8d predict`)")
     s.add_argument("--data", default=None, metavar="DIR",
                    help="a folder of photos to label: DIR/annotations.json (SPEC §5) is written after "
                    "every change")

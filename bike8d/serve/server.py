@@ -43,7 +43,7 @@ def _import_uvicorn():
 
 def build(model: str | None = None, data: str | None = None, detector: str | None = None,
           detector_layout: str = "auto", min_score: float = 0.3, fit_profile: str = "model",
-          detector_tiles: bool = False):
+          detector_tiles: bool = False, keypoint_model: str | None = None):
     """The app with the model loaded (once): a checkpoint or run folder, else the shipped model; the
     detector given, else the one scripts/get_detector.py built (photos.detector.default_detector)."""
     _import_uvicorn()
@@ -55,16 +55,18 @@ def build(model: str | None = None, data: str | None = None, detector: str | Non
         log.info("boxes from the detector %s where none is given", detector)
     if detector is not None:
         det = OnnxDetector(detector, detector_layout, score_threshold=min_score, tiles=detector_tiles)
-    return create_app(load_predictor(model), data=data, detector=det, examples=default_examples(),
-                      profile=fit_profile)
+    return create_app(load_predictor(model, keypoint_model), data=data, detector=det,
+                      examples=default_examples(), profile=fit_profile)
 
 
-def load_predictor(model: str | None = None):
-    """A checkpoint or run folder, else the shipped model; one prediction on a blank image pays the
-    first call's costs (allocations, lazy initialisation) before any user waits for it."""
+def load_predictor(model: str | None = None, keypoint_model: str | None = None):
+    """A checkpoint or run folder, else the shipped model (with `keypoint_model`'s 2D keypoints where
+    given: Predictor); one prediction on a blank image pays the first call's costs (allocations, lazy
+    initialisation) before any user waits for it."""
     from bike8d.predictor import Predictor
 
-    predictor = Predictor.from_checkpoint(model) if model else Predictor.from_pretrained()
+    kw = {"keypoint_model": keypoint_model}
+    predictor = Predictor.from_checkpoint(model, **kw) if model else Predictor.from_pretrained(**kw)
     predictor.predict(np.zeros((WARM_UP, WARM_UP, 3), np.uint8), [[0, 0, WARM_UP, WARM_UP]])
     return predictor
 

@@ -21,9 +21,10 @@ def fake_run(monkeypatch):
 
 
 def test_loopback_by_default(fake_run, capsys):
-    assert main(["serve", "--data", "DIR"]) == 0
+    assert main(["serve", "--data", "DIR", "--keypoint-model", "KP"]) == 0
     (app, kw), = fake_run
     assert kw["host"] == "127.0.0.1" and kw["port"] == 8000 and app[1]["data"] == "DIR"
+    assert app[1]["keypoint_model"] == "KP"
     err = capsys.readouterr()
     assert "NOT only on this machine" not in err.err and "http://127.0.0.1:8000/" in err.out
 
