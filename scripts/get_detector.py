@@ -123,8 +123,8 @@ def features(model, outputs: tuple[str, ...] = FEATURES):
     if missing:
         raise Bike8dError(f"the export has no tensor {missing[0]!r}")
     cut = onnx.utils.Extractor(inferred).extract_model([model.graph.input[0].name], list(outputs))
-    for key, value in zip(NORMALISATION_KEYS, ("0", "255")):
-        onnx.helper.set_model_props(cut, {**{p.key: p.value for p in cut.metadata_props}, key: value})
+    props = {p.key: p.value for p in cut.metadata_props}
+    onnx.helper.set_model_props(cut, {**props, **dict(zip(NORMALISATION_KEYS, ("0", "255")))})
     return cut
 
 
