@@ -203,38 +203,16 @@ class Bike8dNet(nn.Module):
         residuals / delta_scale_m, canonical (B, 11, 3) body frame, keypoints_3d (B, 11, 3) world,
         heading (B, 3) world.
         """
-        if crop.dtype == torch.uint8:
-            crop = crop.float() / 255
+        given = (crop, box_info, camera)  # as they came: a keypoint_net prepares them its own way
+        crop, box_info, camera = self._prepared(crop, box_info, camera)
         if image.dtype == torch.uint8:
             image = image.float() / 255
-        if self.cfg.camera_aware:
-            if camera is None or any(k not in camera for k in CAMERA_KEYS):
-                raise Bike8dError(
-                    f"a camera-aware network needs the camera {list(CAMERA_KEYS)} of each sample")
-            camera = {k: camera[k].to(torch.float64) for k in CAMERA_KEYS}
-            box_info = view_info(camera["box"], camera["K"], camera["R"], camera["size"])
-        box_info = box_info.float() * self.cfg.box_info_gain  # (B, 4) or (B, VIEW_INFO_DIM)
-        heat = self.cfg.keypoint_head == "heatmap"
-        if feats_k is None:  # [..., (B, C, h, h)]
-            feats_k = self.encoder_k.features(crop) if heat else [self.encoder_k(crop)]
-        else:
-            feats_k = self.encoder_k.features_with(crop, feats_k)
-            feats_k = feats_k if heat else feats_k[-1:]
-        zk = self.adaptor_k(feats_k[-1])  # (B, latent_dim)
-        f_k = self.l_k(zk, box_info)  # (B, feature_dim)
+        out, f_k = self._keypoint_branch(crop, box_info, feats_k)
+        kp2d = out["kp2d"]
         zt = self.adaptor_t(
             (self.encoder_k if self.shared_encoder else self.encoder_t)(image)
         )  # (B, latent_dim)
-        near = None
-        if heat:  # (B, 11, 2), (B, 11, H, W) log-probabilities, (B, 2) or None
-            kp2d, heatmap, near = self.dec_2dk(feats_k)
-        else:
-            kp2d = self.dec_2dk(f_k)  # (B, 11, 2)
-        out = {"kp2d": kp2d, "aux": self.dec_aux(zt)}
-        if heat:
-            out["heatmap"] = heatmap
-        if near is not None:
-            out["pair_near"] = near
+        out["aux"] = self.dec_aux(zt)
         if real:
             return out
         f_t = self.l_t(zt, box_info)  # (B, feature_dim)
@@ -282,10 +260,49 @@ class Bike8dNet(nn.Module):
             keypoints_3d=bike.keypoints_3d,
             heading=bike.heading,
         )
-        if self.keypoint_net is not None:  # its Dec_2DK only: a real batch's forward stops there
-            theirs = self.keypoint_net(crop, image, box_info, real=True, camera=camera)
-            out.update({k: theirs[k] for k in self.KEYPOINT_OUTPUTS if k in theirs})
+        if self.keypoint_net is not None:
+            out.update(self.keypoint_net.keypoints(*given))
         return out
+
+    def _prepared(self, crop, box_info, camera):
+        """forward's inputs as its branches read them: the crop as floats in [0, 1]; the box numbers the
+        mid stages read (the view numbers of a camera-aware network) times model.box_info_gain; the camera
+        in float64."""
+        if crop.dtype == torch.uint8:
+            crop = crop.float() / 255
+        if self.cfg.camera_aware:
+            if camera is None or any(k not in camera for k in CAMERA_KEYS):
+                raise Bike8dError(
+                    f"a camera-aware network needs the camera {list(CAMERA_KEYS)} of each sample")
+            camera = {k: camera[k].to(torch.float64) for k in CAMERA_KEYS}
+            box_info = view_info(camera["box"], camera["K"], camera["R"], camera["size"])
+        return crop, box_info.float() * self.cfg.box_info_gain, camera  # (B, 4) or (B, VIEW_INFO_DIM)
+
+    def _keypoint_branch(self, crop, box_info, feats_k=None) -> tuple[dict, torch.Tensor]:
+        """The crop's branch up to Dec_2DK, on prepared inputs (_prepared). -> ({kp2d (B, 11, 2), and with
+        the heatmap head heatmap (B, 11, H, W) log-probabilities and pair_near (B, 2) where it has one},
+        f_k (B, feature_dim))."""
+        heat = self.cfg.keypoint_head == "heatmap"
+        if feats_k is None:  # [..., (B, C, h, h)]
+            feats_k = self.encoder_k.features(crop) if heat else [self.encoder_k(crop)]
+        else:
+            feats_k = self.encoder_k.features_with(crop, feats_k)
+            feats_k = feats_k if heat else feats_k[-1:]
+        zk = self.adaptor_k(feats_k[-1])  # (B, latent_dim)
+        f_k = self.l_k(zk, box_info)  # (B, feature_dim)
+        if not heat:
+            return {"kp2d": self.dec_2dk(f_k)}, f_k
+        kp2d, heatmap, near = self.dec_2dk(feats_k)
+        out = {"kp2d": kp2d, "heatmap": heatmap}
+        if near is not None:
+            out["pair_near"] = near
+        return out, f_k
+
+    def keypoints(self, crop, box_info, camera: dict[str, torch.Tensor] | None = None) -> dict:
+        """Dec_2DK's answer alone (KEYPOINT_OUTPUTS, what keypoints_from takes from this network), from
+        forward's own inputs: only the crop's branch runs."""
+        crop, box_info, _ = self._prepared(crop, box_info, camera)
+        return self._keypoint_branch(crop, box_info)[0]
 
     def read(self, crop, image, box_info, camera: dict, box: torch.Tensor, flip: bool = False,
              fit_K: torch.Tensor | None = None) -> tuple[dict, dict]:

@@ -413,6 +413,13 @@ def test_keypoints_from_another_network_replace_only_its_2d_keypoints(tmp_path):
     a.keypoints_from(None)
     with torch.no_grad():
         assert torch.equal(a(*x)["kp2d"], own["kp2d"])
+    # a tokens head reads the box numbers too: the other network's own, prepared its own way
+    tokens = tiny(keypoint_head="tokens")
+    torch.manual_seed(2)
+    c, d = build_network(tokens, KMU).eval(), build_network(tokens, KMU).eval()
+    with torch.no_grad():
+        c.keypoints_from(d)
+        assert torch.equal(c(*inputs(2, tokens))["kp2d"], d(*inputs(2, tokens))["kp2d"])
     with pytest.raises(Bike8dError, match="model.crop_size is 64 there, 32 here"):
         a.keypoints_from(build_network(update(NetworkConfig(), {**MODEL, "crop_size": 64}, "test"), KMU))
     # through the Predictor: the fit now explains b's keypoints, so the pose's answer moves
