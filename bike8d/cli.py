@@ -100,9 +100,8 @@ def _serve(args):
     from bike8d.serve.server import serve
 
     serve(args.host, args.port, model=args.model, keypoint_model=args.keypoint_model, data=args.data,
-          detector=args.detector,
-          detector_layout=args.detector_layout, detector_tiles=args.detector_tiles, min_score=args.min_score,
-          fit_profile=args.fit_profile)
+          detector=args.detector, detector_layout=args.detector_layout, detector_tiles=args.detector_tiles,
+          min_score=args.min_score, fit_profile=args.fit_profile)
 
 
 def _train(args):
