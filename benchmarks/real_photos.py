@@ -9,8 +9,10 @@ Scored on the dev set's held-out part (`split` "val" in labels.json) unless --sp
 "train" part is what `bike8d train --real DEV` may learn from, so its photos are never benchmarked.
 
 Per box kind (the cyclist box `bbox`, and the bicycle's own `bbox_bicycle`), with each photo's camera
-as `bike8d predict` picks it (EXIF focal length, else --fov as an estimate, else the SPEC default
-scaled to the photo), the network seeing the photo as it is or greyed by the segmenter:
+and test-time fit as `bike8d predict` picks them (EXIF focal length, else --fov as an estimate, else the
+fit profile's: square pixels of the SPEC field of view with `--fit-profile photo`, predict's default for a
+fixed-camera model, the SPEC default scaled to the photo with `model`), the network seeing the photo as
+it is or greyed by the segmenter:
 - facing: for side and three-quarter views, is the front wheel on the correct side (the sign of
   cos heading)? front/rear: for front and rear views, towards or away from the camera (sign of sin)?
 - heading error: |predicted - labelled heading| (wrapped), median over all bicycles and per view.
@@ -56,7 +58,7 @@ from bike8d.kinematics.pose import wrap_deg
 from bike8d.photos.boxes import iou, merge_cyclists
 from bike8d.photos.draw import MAX_SIDE, overlay
 from bike8d.photos.images import camera_for, load_image
-from bike8d.photos.profiles import PROFILES, fit_profile, with_profile
+from bike8d.photos.profiles import AUTO, CHOICES, fit_profile, resolve_profile, with_profile
 from bike8d.predictor import Predictor
 
 KINDS = {"cyclist": "bbox", "bicycle": "bbox_bicycle"}
@@ -295,8 +297,9 @@ def main() -> None:
     ap.add_argument("--out")
     ap.add_argument("--compare", nargs=2, metavar=("OUT_A", "OUT_B"),
                     help="only compare two earlier outputs of the same bicycles (paired bootstrap)")
-    ap.add_argument("--fit-profile", default="model", choices=sorted(PROFILES),
-                    help="test-time fit settings as `bike8d predict --fit-profile` (photos.profiles)")
+    ap.add_argument("--fit-profile", default=AUTO, choices=CHOICES,
+                    help="test-time fit settings as `bike8d predict --fit-profile` (photos.profiles; default "
+                    "auto, predict's: photo for a fixed-camera model)")
     ap.add_argument("--fov", type=float, default=None,
                     help="horizontal field of view (deg) of photos without EXIF (default: SPEC camera's)")
     ap.add_argument("--segmenter", default=None, help="grey the background with this IS-Net ONNX first")
@@ -344,6 +347,7 @@ def main() -> None:
         return rescore(args, anns, images, earlier)
     kw = {"flip": args.flip or None, "keypoint_model": args.keypoint_model}  # flip None: the model's own
     pred = Predictor.from_checkpoint(args.model, **kw) if args.model else Predictor.from_pretrained(**kw)
+    args.fit_profile = resolve_profile(args.fit_profile, pred.model.cfg)
     profile = fit_profile(args.fit_profile)
     pred.model.cfg = inference_overrides(with_profile(pred.model.cfg, profile), args.set)
     photos = {i: load_image(os.path.join(args.data, im["file_name"])) for i, im in images.items()}

@@ -14,6 +14,8 @@ import sys
 
 from bike8d.errors import Bike8dError
 
+PROFILE_CHOICES = ("auto", "model", "photo")  # photos.profiles.CHOICES (a test holds them equal)
+
 
 # --- bicycles, riders, keypoints, viewer --------------------------------------------------------
 def _bikes(args):
@@ -246,11 +248,11 @@ def build_parser() -> argparse.ArgumentParser:
                    help="a fixed-camera model's test-time fit through the camera it works in (the SPEC's "
                    "scaled to the photo) or the photo's own intrinsics (--intrinsics / --fov / EXIF); "
                    "default: the model's model.fit_camera")
-    s.add_argument("--fit-profile", choices=("model", "photo"), default="model",  # photos.profiles.PROFILES
-                   help="test-time fit settings: model (the checkpoint's own) or photo (the network's "
-                   "rotation, the translation from the keypoints, square pixels of the SPEC field of view "
-                   "where the photo has no camera: better headings on the real dev set, worse on renders; "
-                   "docs/predict.md)")
+    s.add_argument("--fit-profile", choices=PROFILE_CHOICES, default="auto",  # photos.profiles
+                   help="test-time fit settings: photo (the network's rotation, the translation from the "
+                   "keypoints, square pixels of the SPEC field of view where the photo has no camera: "
+                   "better headings on the real dev set, worse on renders), model (the checkpoint's own) "
+                   "or auto (default: photo, model for a camera-aware model such as wild; docs/predict.md)")
     s.add_argument("--no-vis", action="store_true", help="no pictures, predictions only")
     s.set_defaults(fn=_predict)
 
@@ -273,8 +275,9 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--detector-tiles", action="store_true",
                    help="the detector also on square tiles of wide photos: finds small, distant bicycles")
     s.add_argument("--min-score", type=float, default=0.3, help="detector score threshold")
-    s.add_argument("--fit-profile", choices=("model", "photo"), default="model",  # photos.profiles.PROFILES
-                   help="the test-time fit of `bike8d predict --fit-profile` for every photo served")
+    s.add_argument("--fit-profile", choices=PROFILE_CHOICES, default="auto",  # photos.profiles
+                   help="the test-time fit of `bike8d predict --fit-profile` for every photo served "
+                   "(default auto, as predict's)")
     s.set_defaults(fn=_serve)
 
     s = sub.add_parser("train", help="train the 8D network")

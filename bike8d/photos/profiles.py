@@ -9,6 +9,9 @@ profile overrides, and the field of view it gives photos that come with no camer
   where the photo has none. Chosen on the real dev set's tuning photos and measured once on its held-out
   part (docs/results.md, "The photo fit"); worse on renders, where the fit's rotation and the network's
   depth are the better ones, so `bike8d evaluate` keeps the checkpoint's.
+- "auto" (`predict`'s and `serve`'s default): "photo" for a fixed-camera model, "model" for a camera-aware
+  one, whose photos come with their own calibrated camera and on which "photo" was never measured
+  (`resolve_profile`; docs/results.md, "The photo fit as predict's default").
 """
 
 from __future__ import annotations
@@ -37,6 +40,19 @@ PROFILES = {
         fov=SPEC_FOV_DEG,
     ),
 }
+
+
+AUTO = "auto"
+CHOICES = (AUTO, *PROFILES)  # what `predict --fit-profile` and `serve --fit-profile` accept
+
+
+def resolve_profile(name: str, model_cfg) -> str:
+    """The profile a model reads photos with: AUTO gives "photo" for a fixed-camera model and "model"
+    for a camera-aware one (model.camera_aware); any other name is checked and returned as it is."""
+    if name == AUTO:
+        return "model" if model_cfg.camera_aware else "photo"
+    fit_profile(name)
+    return name
 
 
 def fit_profile(name: str) -> FitProfile:

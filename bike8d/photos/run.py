@@ -36,7 +36,7 @@ from bike8d.photos.boxes import BOX_KINDS, Box, Detections, check_box, read_dete
 from bike8d.photos.detector import default_detector
 from bike8d.photos.draw import picture
 from bike8d.photos.images import camera_for, list_images, load_image
-from bike8d.photos.profiles import fit_profile, with_profile
+from bike8d.photos.profiles import AUTO, fit_profile, resolve_profile, with_profile
 from bike8d.predictor import Predictor
 
 log = logging.getLogger(__name__)
@@ -62,7 +62,7 @@ class PredictOptions:
     batch_size: int = 16
     flip: bool | None = None  # --flip: the flip test (the network reads the photo mirrored too)
     fit_camera: str | None = None  # --fit-camera: network or photo (model.fit_camera; None: the model's)
-    fit_profile: str = "model"  # --fit-profile: photos.profiles (--fit-camera / --flip still win)
+    fit_profile: str = AUTO  # --fit-profile: photos.profiles, resolved (--fit-camera / --flip still win)
 
 
 def relative_names(paths: list[str], images: list[str]) -> dict[str, str]:
@@ -180,10 +180,13 @@ def predict_photos(paths: list[str], out: str | os.PathLike, opts: PredictOption
 
         detector = OnnxDetector(opts.detector, opts.detector_layout, score_threshold=opts.min_score,
                                 tiles=opts.detector_tiles)
-    profile = fit_profile(opts.fit_profile)
+    if opts.fit_profile != AUTO:
+        fit_profile(opts.fit_profile)  # an unknown name is refused before the model loads
     kw = dict(batch_size=opts.batch_size, flip=opts.flip, keypoint_model=opts.keypoint_model)
     predictor = Predictor.from_checkpoint(opts.model, **kw) if opts.model else Predictor.from_pretrained(**kw)
-    predictor.model.cfg = with_profile(predictor.model.cfg, profile)
+    opts.fit_profile = resolve_profile(opts.fit_profile, predictor.model.cfg)
+    log.info("test-time fit profile %s", opts.fit_profile)
+    predictor.model.cfg = with_profile(predictor.model.cfg, fit_profile(opts.fit_profile))
     if opts.fit_camera is not None:
         predictor.model.cfg.fit_camera = opts.fit_camera
     segmenter = None

@@ -37,7 +37,7 @@ from bike8d.kinematics.keypoints import NAMES, SKELETON
 from bike8d.photos.boxes import Box, check_box, parse_box, read_detections
 from bike8d.photos.draw import picture
 from bike8d.photos.images import IMAGE_SUFFIXES, camera_for, parse_intrinsics
-from bike8d.photos.profiles import fit_profile, with_profile
+from bike8d.photos.profiles import AUTO, fit_profile, resolve_profile, with_profile
 from bike8d.predictor import Predictor
 from bike8d.serve.labels import LabelConflict, LabelStore, UnknownImage
 from bike8d.serve.uploads import Limits, UploadError, display_name, read_photo
@@ -101,7 +101,7 @@ def default_examples() -> Path | None:
 
 def create_app(predictor: Predictor, data: str | None = None, detector=None,
                examples: Path | None = None, limits: Limits | None = None,
-               profile: str = "model") -> FastAPI:
+               profile: str = AUTO) -> FastAPI:
     """The app around one loaded `predictor`.
 
     Args:
@@ -109,10 +109,12 @@ def create_app(predictor: Predictor, data: str | None = None, detector=None,
         detector: a `photos.detector.OnnxDetector`, or None (boxes must be given).
         examples: a folder of example photos (with detections.json), or None.
         limits: upload caps (None: Limits()).
-        profile: the test-time fit for photos (photos.profiles, `bike8d predict --fit-profile`): set on
-            the predictor's model config here, and its field of view given to photos with no camera.
+        profile: the test-time fit for photos (photos.profiles, `bike8d predict --fit-profile`; AUTO
+            resolved for the predictor's model): set on the predictor's model config here, and its field
+            of view given to photos with no camera.
     """
     limits = limits or Limits()
+    profile = resolve_profile(profile, predictor.model.cfg)
     chosen = fit_profile(profile)
     predictor.model.cfg = with_profile(predictor.model.cfg, chosen)
     app = FastAPI(title="bike8d", version="0.1.0",

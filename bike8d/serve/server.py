@@ -15,6 +15,7 @@ from collections.abc import Iterator
 import numpy as np
 
 from bike8d.errors import Bike8dError
+from bike8d.photos.profiles import AUTO
 
 log = logging.getLogger(__name__)
 LOOPBACK_NAMES = ("localhost",)
@@ -42,7 +43,7 @@ def _import_uvicorn():
 
 
 def build(model: str | None = None, data: str | None = None, detector: str | None = None,
-          detector_layout: str = "auto", min_score: float = 0.3, fit_profile: str = "model",
+          detector_layout: str = "auto", min_score: float = 0.3, fit_profile: str = AUTO,
           detector_tiles: bool = False, keypoint_model: str | None = None):
     """The app with the model loaded (once): a checkpoint or run folder, else the shipped model; the
     detector given, else the one scripts/get_detector.py built (photos.detector.default_detector)."""

@@ -5,13 +5,21 @@ import json
 import numpy as np
 import pytest
 
-from bike8d.cli import build_parser, main
+from bike8d.cli import PROFILE_CHOICES, build_parser, main
 from bike8d.errors import Bike8dError
 from bike8d.geometry.camera import DEFAULT_K
 from bike8d.model.config import NetworkConfig
 from bike8d.photos.images import fov_intrinsics
-from bike8d.photos.profiles import PROFILES, SPEC_FOV_DEG, fit_profile, with_profile
-from tests.photos.test_cameras import fixed_model  # noqa: F401 (a fixture)
+from bike8d.photos.profiles import (
+    AUTO,
+    CHOICES,
+    PROFILES,
+    SPEC_FOV_DEG,
+    fit_profile,
+    resolve_profile,
+    with_profile,
+)
+from tests.photos.test_cameras import aware_model, fixed_model  # noqa: F401 (fixtures)
 from tests.photos.test_run import photo
 
 
@@ -34,9 +42,42 @@ def test_profiles_override_only_fit_fields_and_leave_the_config_alone():
 
 @pytest.mark.parametrize("command", ["predict", "evaluate", "serve"])
 def test_the_command_line_offers_every_profile(command):
+    """predict and serve read photos: `auto` by default (resolve_profile); evaluate reads renders with
+    the checkpoint's own fit unless told otherwise."""
     action = next(a for a in build_parser()._subparsers._group_actions[0].choices[command]._actions
                   if a.dest == "fit_profile")
-    assert sorted(action.choices) == sorted(PROFILES) and action.default == "model"
+    if command == "evaluate":
+        assert sorted(action.choices) == sorted(PROFILES) and action.default == "model"
+    else:
+        assert tuple(action.choices) == CHOICES == PROFILE_CHOICES and action.default == AUTO
+
+
+def test_auto_is_the_photo_fit_for_a_fixed_camera_model_and_the_checkpoints_for_a_camera_aware_one():
+    assert resolve_profile(AUTO, NetworkConfig()) == "photo"
+    assert resolve_profile(AUTO, NetworkConfig(camera_aware=True)) == "model"
+    assert resolve_profile("model", NetworkConfig()) == "model"  # a name given is kept
+    assert resolve_profile("photo", NetworkConfig(camera_aware=True)) == "photo"
+    with pytest.raises(Bike8dError, match="unknown profile 'fast'"):
+        resolve_profile("fast", NetworkConfig())
+
+
+def test_predict_reads_photos_with_the_photo_fit_by_default(tmp_path, fixed_model, aware_model):  # noqa: F811
+    """No --fit-profile: a fixed-camera model gets the photo profile (square pixels of the SPEC field of
+    view, the same answer as --fit-profile photo), a camera-aware one its checkpoint's fit."""
+    photo(tmp_path / "a.jpg", (200, 100))
+    runs = {}
+    cases = (("default", fixed_model, []), ("photo", fixed_model, ["--fit-profile", "photo"]),
+             ("aware", aware_model, []))
+    for name, model, extra in cases:
+        out = tmp_path / name
+        assert main(["predict", str(tmp_path / "a.jpg"), "--box", "10,10,100,80", "--out", str(out),
+                     "--model", str(model), "--no-vis", *extra]) == 0
+        runs[name] = json.loads((out / "run.json").read_text())
+        runs[name]["pred"] = json.loads((out / "predictions.json").read_text())[0]
+    assert runs["default"]["fit_profile"] == "photo" and runs["aware"]["fit_profile"] == "model"
+    assert runs["default"]["images"][0]["camera_source"] == "profile"
+    assert runs["aware"]["images"][0]["camera_source"] == "default"
+    assert runs["default"]["pred"]["pose8d"] == runs["photo"]["pred"]["pose8d"]
 
 
 def test_predict_with_the_photo_profile(tmp_path, fixed_model):  # noqa: F811

@@ -58,7 +58,8 @@ def test_predict_with_a_box_answers_spec_predictions(client):
     assert p["bbox"] == [10, 20, 100, 80] and p["box_kind"] == "cyclist" and p["file_name"] == "photo.png"
     assert np.asarray(p["keypoints_3d"]).shape == (11, 3) and np.asarray(p["keypoints_2d"]).shape == (11, 2)
     assert np.isfinite(np.asarray(p["keypoints_3d"])).all()
-    assert r.headers["X-Camera-Source"] == "default" and r.headers["X-Image-Size"] == "160x120"
+    # the default profile (auto: photo for this fixed-camera model): square pixels of the SPEC field of view
+    assert r.headers["X-Camera-Source"] == "profile" and r.headers["X-Image-Size"] == "160x120"
 
 
 def test_camera_from_the_form(client):

@@ -102,7 +102,7 @@ def test_try_then_label_ten_photos(browser, tiny_predictor, tmp_path):
         assert page.locator("#numbers tr").count() == 10  # heading, 8 parameters, box
         bbox = page.evaluate("window.bike8d.state.preds[0].bbox")
         assert bbox == pytest.approx([40, 30, 220, 170], abs=0.6)
-        assert "camera from default" in page.inner_text("#result-info")
+        assert "camera from profile" in page.inner_text("#result-info")
         assert page.is_enabled("#download")
 
         # --- Label: ten photos
