@@ -435,6 +435,19 @@ def measure_detector(args, rows: list[dict], notes: list[str]) -> None:
     notes.append("detector: per photo, not per box: its boxes serve every bicycle in it")
 
 
+def measure_rider(args, rows: list[dict], notes: list[str]) -> None:
+    """The rider model (`predict --rider-pose`) on one box of a 640 x 480 photo: the crop, MoveNet and the
+    rule (photos.rider.RiderPose.facing); ONNX Runtime's own threads, the median of 20 calls."""
+    from bike8d.photos.rider import RiderPose
+
+    rgb = np.random.default_rng(0).integers(0, 256, (480, 640, 3), dtype=np.uint8)
+    rider = RiderPose(args.rider_pose)
+    ms = timed(lambda: rider.facing(rgb, [[200, 100, 160, 300]], ["cyclist"]), 20)
+    rows.append(row(f"rider pose {os.path.basename(args.rider_pose)} ({rider.size} px input), a box", 1, None,
+                    None, ms))
+    notes.append("rider pose: per box, beside the network's time")
+
+
 def markdown(rows: list[dict]) -> str:
     def cell(v) -> str:
         return "—" if v is None else f"{v:.1f}"
@@ -535,6 +548,8 @@ def main() -> None:
                     help="time the network with a second model's 2D keypoints (predict --keypoint-model)")
     ap.add_argument("--detector", default=None, metavar="ONNX", nargs="+",
                     help="also time these ONNX detectors (scripts/get_detector.py) on a photo")
+    ap.add_argument("--rider-pose", default=None, metavar="ONNX",
+                    help="also time this body-pose model (scripts/get_detector.py --rider-pose) on a box")
     ap.add_argument("--segmenter", default=None, metavar="ONNX", nargs="+",
                     help="also time these IS-Net segmenters (scripts/get_segmenter.py) on a photo")
     args = ap.parse_args()
@@ -549,6 +564,8 @@ def main() -> None:
         measure_segmenter(args, rows, notes)
     if args.detector:
         measure_detector(args, rows, notes)
+    if args.rider_pose:
+        measure_rider(args, rows, notes)
     info = machine()
     print(markdown(rows))
     print()

@@ -59,6 +59,7 @@ from bike8d.photos.boxes import iou, merge_cyclists
 from bike8d.photos.draw import MAX_SIDE, overlay
 from bike8d.photos.images import camera_for, load_image
 from bike8d.photos.profiles import AUTO, CHOICES, fit_profile, resolve_profile, with_profile
+from bike8d.photos.rider import RiderPose
 from bike8d.predictor import Predictor
 
 KINDS = {"cyclist": "bbox", "bicycle": "bbox_bicycle"}
@@ -303,6 +304,9 @@ def main() -> None:
     ap.add_argument("--fov", type=float, default=None,
                     help="horizontal field of view (deg) of photos without EXIF (default: SPEC camera's)")
     ap.add_argument("--segmenter", default=None, help="grey the background with this IS-Net ONNX first")
+    ap.add_argument("--rider-pose", default=None, metavar="MODEL.onnx",
+                    help="which way each rider faces from this body-pose ONNX (`predict --rider-pose`; "
+                    "explicit here, where predict uses the built one by default)")
     ap.add_argument("--masks", default=None,
                     help="folder caching the segmenter's masks (one .npy a photo, keyed by model and photo)")
     ap.add_argument("--split", default="val", choices=["val", "train", "all"],
@@ -360,8 +364,9 @@ def main() -> None:
         seen = {i: seg.suppress(rgb, cached_mask(seg, rgb, args.masks, images[i]["file_name"]))
                 for i, rgb in seen.items()}
     found = detected(args, photos, anns) if args.detector else None
+    rider = RiderPose(args.rider_pose) if args.rider_pose else None
     metrics, tiles = {"model": pred.meta.get("path"), "keypoint_model": pred.meta.get("keypoint_model"),
-                      "fit_profile": args.fit_profile,
+                      "fit_profile": args.fit_profile, "rider_pose": args.rider_pose,
                       "segmenter": args.segmenter, "fov": args.fov, "detector": args.detector,
                       "min_score": args.min_score if args.detector else None,
                       "detector_tiles": args.detector_tiles if args.detector else None,
@@ -372,9 +377,14 @@ def main() -> None:
         read = [i for i, b in enumerate(boxes) if b is not None]
         items = [(seen[anns[i]["image_id"]], [boxes[i]], Ks[anns[i]["image_id"]], anns[i]["image_id"])
                  for i in read]
-        preds = [r[0] for r in pred.predict_many(items)]
+        towards = None if rider is None else [
+            rider.facing(photos[anns[i]["image_id"]].rgb, [boxes[i]], [kind]) for i in read]
+        preds = [r[0] for r in pred.predict_many(items, towards)]
         kind_anns = [anns[i] for i in read]
         metrics[kind] = score_by_size(preds, kind_anns, [Ks[a["image_id"]] for a in kind_anns])
+        if rider is not None:  # how many had a cue, and how many of those were turned round
+            turned = [a["id"] for a, p in zip(kind_anns, preds) if p.get("turned")]
+            metrics[kind]["rider"] = {"cue": int(sum(int(t[0] != 0) for t in towards)), "turned": turned}
         if found is not None:
             metrics[kind]["detector"] = {k: v for k, v in found[kind].items() if k != "boxes"}
         write_json_atomic(os.path.join(args.out, f"predictions_{kind}.json"), preds)
@@ -496,6 +506,10 @@ def report(metrics: dict, n: int, photos: int) -> None:
             name: f"n {m['n']}, heading {m['heading_error_median']:.0f}°, PCK@0.1 "
                   f"{100 * m['pck0.1_pose']:.0f} / {100 * m['pck0.1_net']:.0f} %"
             for name, m in metrics[kind]["by_size"].items()})
+        if "rider" in metrics[kind]:
+            r = metrics[kind]["rider"]
+            print(f"rider pose ({kind} box): a cue for {r['cue']} of {metrics[kind]['n']}, turned round: "
+                  f"{r['turned'] or 'none'}")
 
 
 if __name__ == "__main__":

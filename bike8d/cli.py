@@ -83,6 +83,7 @@ def _predict(args):
         fov=args.fov,
         camera=camera,
         segmenter=args.segmenter,
+        rider_pose=args.rider_pose,
         box_kind=args.box_kind,
         vis=not args.no_vis,
         batch_size=args.batch_size,
@@ -237,6 +238,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="camera JSON: {K, C, R} or {K, height, pitch, roll} (K optional; docs/predict.md)")
     s.add_argument("--segmenter", default=None, metavar="MODEL.onnx",
                    help="grey the background first with this IS-Net ONNX (scripts/get_segmenter.py; AGPL)")
+    s.add_argument("--rider-pose", default=None, metavar="MODEL.onnx",
+                   help="a body-pose model (MoveNet: scripts/get_detector.py --rider-pose; auto: the one it "
+                   "built) that tells which way each rider faces, turning front-for-rear readings round "
+                   "(docs/predict.md)")
     s.add_argument("--box-kind", choices=["bicycle", "cyclist"], default="cyclist",
                    help="what the boxes cover: the bicycle alone, or bicycle and rider (the default model's "
                    "training boxes; a detector's bicycles are merged with the person riding them)")

@@ -175,20 +175,26 @@ class Predictor:
                               "reinstall bike8d or pass a checkpoint (--model / Predictor.from_checkpoint)")
         return cls.from_checkpoint(path, device, **kw)
 
-    def predict(self, image: np.ndarray, boxes, K=None, image_id: int = 0) -> list[dict]:
+    def predict(self, image: np.ndarray, boxes, K=None, image_id: int = 0, towards=None) -> list[dict]:
         """Args:
             image: (H, W, 3) uint8 RGB.
             boxes: (N, 4) COCO [x, y, w, h] pixels.
             K: the camera: a geometry.camera.Camera {K, C, R}, or a (3, 3) intrinsics matrix (the SPEC
                 C and R), or None: the SPEC default camera scaled to the image size.
+            towards: (N,) which way each bicycle rides by a cue outside the network, +1 towards the camera,
+                -1 away, 0 none (photos.rider.RiderPose.facing); a reading that disagrees is turned round
+                before the test-time fit (Bike8dNet.turned; the prediction's `turned` says so). None: no cue.
         Returns N SPEC §6 dicts in that camera's world (pose8d degrees/metres, keypoints_3d world,
         keypoints_2d image px, heading, heading_deg, pose_camera).
         """
-        return self.predict_many([(image, boxes, K, image_id)])[0]
+        return self.predict_many([(image, boxes, K, image_id)], None if towards is None else [towards])[0]
 
-    def predict_many(self, items) -> list[list[dict]]:
+    def predict_many(self, items, towards=None) -> list[list[dict]]:
         """[(image, boxes, camera (as in predict) or None, image_id), ...] -> one list of dicts per item;
-        the boxes of all items go through the network `batch_size` at a time (one forward a batch)."""
+        the boxes of all items go through the network `batch_size` at a time (one forward a batch).
+        towards: None, or one (N,) array per item, as in predict."""
+        if towards is not None and len(towards) != len(items):
+            raise Bike8dError(f"towards: {len(towards)} arrays for {len(items)} items")
         cfg = self.model.cfg
         parts, meta = [], []  # per item: inputs; (item index, box, camera, image_id, the crop's box)
         for n, (image, boxes, camera, image_id) in enumerate(items):
@@ -202,7 +208,10 @@ class Predictor:
             seen = edge_context_box(boxes, W, H, cfg.edge_context)  # the crops' boxes
             parts.append(prepare_inputs(image, seen, cfg.crop_size, cfg.image_size,
                                         cam.K if cfg.perspective_crop else None))
-            meta += [(n, b, cam, image_id, c) for b, c in zip(boxes, seen)]
+            cue = np.zeros(len(boxes)) if towards is None else np.asarray(towards[n], float).reshape(-1)
+            if len(cue) != len(boxes):
+                raise Bike8dError(f"towards: {len(cue)} values for {len(boxes)} boxes (item {n})")
+            meta += [(n, b, cam, image_id, c, d) for b, c, d in zip(boxes, seen, cue)]
         results: list[list[dict]] = [[] for _ in items]
         if not meta:
             return results
@@ -231,15 +240,19 @@ class Predictor:
         if not aware and self.model.cfg.fit_camera == "photo":  # the fit through the photo's intrinsics
             nets = [Camera(K=c.K, C=n.C, R=n.R, width=n.width, height=n.height) for c, n in zip(cams, nets)]
             fit_K = t([n.K for n in nets])
+        cue = torch.as_tensor([r[5] for r in rows], dtype=torch.float32)
         _, out = self.model.read(x["crop"], x["image"], x["box_info"], camera, camera["box"], self.flip,
-                                 fit_K=fit_K)
+                                 fit_K=fit_K, towards=cue if cue.any() else None)
         preds = to_predictions(out, boxes, [r[3] for r in rows], self.model.cfg.crop_size,
                                [c.K for c in nets] if self.model.cfg.perspective_crop else None, seen)
         kc = out["canonical"].double().cpu().numpy()
-        for p, k, cam, net in zip(preds, kc, cams, nets):
+        turned = out["turned"].tolist() if "turned" in out else [False] * len(preds)
+        for p, k, cam, net, turn in zip(preds, kc, cams, nets, turned):
             if not aware:
                 carry_to_camera(p, k, net, cam)
             p["keypoints_3d_canonical"] = k.tolist()
             p["heading_deg"] = float(heading_deg(np.asarray(p["heading"])))
             p["pose_camera"] = pose_camera(p["pose8d"], cam.C, cam.R)
+            if turn:
+                p["turned"] = True  # turned round by the cue of `towards` (Bike8dNet.turned)
         return preds

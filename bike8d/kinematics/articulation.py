@@ -7,10 +7,11 @@ Shapes: canonical keypoints `kc` (..., 11, 3) in the body frame at zero articula
 
 from __future__ import annotations
 
+import numpy as np
 import torch
 
 from bike8d.geometry._backend import check_shape, numpy_compatible
-from bike8d.geometry.rotation import axis_angle_matrix, euler_xyz_to_matrix
+from bike8d.geometry.rotation import axis_angle_matrix, euler_xyz_from_matrix, euler_xyz_to_matrix
 from bike8d.kinematics.keypoints import (
     FLIP_PERMUTATION,
     NUM_KEYPOINTS,
@@ -20,7 +21,7 @@ from bike8d.kinematics.keypoints import (
     STEERING_AXIS_1,
     STEERING_AXIS_2,
 )
-from bike8d.kinematics.pose import NUM_PARAMS, ROTATION, THETA_P, THETA_S, TRANSLATION
+from bike8d.kinematics.pose import NUM_PARAMS, ROTATION, THETA_P, THETA_S, TRANSLATION, wrap_deg
 
 
 def _check(kc: torch.Tensor, pose: torch.Tensor) -> None:
@@ -136,3 +137,26 @@ def mirror_canonical(kc: torch.Tensor) -> torch.Tensor:
     axle = out[..., PEDAL_AXLE : PEDAL_AXLE + 1, :2]
     out[..., list(PEDALLED), :2] = 2 * axle - out[..., list(PEDALLED), :2]
     return out
+
+
+def mirror_across(kc: torch.Tensor, pose: torch.Tensor, normal: torch.Tensor) -> tuple[torch.Tensor, ...]:
+    """The bicycle mirrored across the plane through its ground point T with unit normal `normal`, as a
+    bicycle again: (canonical keypoints (B, 11, 3), pose (B, 8)); `normal` (B, 3), world.
+
+    The reflection P = I - 2 n n^T of a posed bicycle is a bicycle with its left and right parts traded
+    (mirror_canonical): body rotation P R M_b (M_b: z -> -z of the body frame; a proper rotation again),
+    the steering the other way (-theta_s), the pedals half a turn on (theta_p + 180), T unchanged. So
+    repose(kc', pose') = P (repose(kc, pose) - T) + T, renamed by FLIP_PERMUTATION. With the normal along
+    the line of sight it is the depth ambiguity of a distant view -- a bicycle riding towards the camera
+    read as one riding away -- which moves no keypoint far in the image. (pose.mirror_pose is the case
+    n = x with T reflected too.) Not differentiable (the angles are read back from the matrix)."""
+    n = normal / normal.norm(dim=-1, keepdim=True)
+    P = torch.eye(3, dtype=pose.dtype, device=pose.device) - 2 * n[:, :, None] * n[:, None, :]
+    Mb = torch.diag(pose.new_tensor([1.0, 1.0, -1.0]))
+    R = P @ euler_xyz_to_matrix(pose[:, list(ROTATION)]) @ Mb
+    out = pose.clone()
+    angles = np.array([euler_xyz_from_matrix(r) for r in R.detach().cpu().double().numpy()]).reshape(-1, 3)
+    out[:, list(ROTATION)] = torch.as_tensor(angles, dtype=pose.dtype, device=pose.device)
+    out[:, THETA_S] = -pose[:, THETA_S]
+    out[:, THETA_P] = wrap_deg(pose[:, THETA_P] + 180.0)
+    return mirror_canonical(kc), out

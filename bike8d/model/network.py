@@ -37,13 +37,17 @@ same function class as the paper's concat) removes that plateau.
 
 from __future__ import annotations
 
+import math
+
 import torch
 from torch import nn
 
 from bike8d.errors import Bike8dError
 from bike8d.geometry.camera import retarget_translation
 from bike8d.geometry.crop import as_crop_camera
+from bike8d.geometry.rotation import euler_xyz_to_matrix
 from bike8d.geometry.viewing import VIEW_INFO_DIM, decode_translation, ray_yaw, view_info
+from bike8d.kinematics.articulation import mirror_across
 from bike8d.kinematics.fit import (
     ARTICULATIONS,
     assign_pairs,
@@ -60,6 +64,7 @@ from bike8d.kinematics.pose import (
     DOMAIN_CENTRE,
     DOMAIN_HALF,
     NUM_PARAMS,
+    ROTATION,
     T_X,
     T_Z,
     THETA_P,
@@ -106,6 +111,7 @@ def _turn(v: torch.Tensor, deg: torch.Tensor) -> torch.Tensor:
 
 
 CAMERA_KEYS = ("K", "C", "R", "box", "size")  # the per-sample camera a camera-aware forward needs
+TURN_DEG = 60.0  # `turned`: only a reading whose frame points within this of the line of sight is turned
 
 
 class Bike8dNet(nn.Module):
@@ -305,15 +311,18 @@ class Bike8dNet(nn.Module):
         return self._keypoint_branch(crop, box_info)[0]
 
     def read(self, crop, image, box_info, camera: dict, box: torch.Tensor, flip: bool = False,
-             fit_K: torch.Tensor | None = None) -> tuple[dict, dict]:
+             fit_K: torch.Tensor | None = None, towards: torch.Tensor | None = None) -> tuple[dict, dict]:
         """What inference does with a batch: the forward, with `flip` the flip test (model.flip), then
         the test-time fit (`fit`). camera: the CAMERA_KEYS dict the network works in; box (B, 4) COCO.
         fit_K (B, 3, 3): other intrinsics for the fit (the photo's own, where the network works in the
         SPEC camera scaled to it): the forward's translation is re-read through them first (same pixel,
         depth by the focal ratio: geometry.camera.retarget_translation), and the fit projects through
-        them. Returns (the forward's output as it is, for the losses; the fitted answer)."""
+        them. towards (B,): which way a cue outside the network says each bicycle rides (`turned`), or
+        None. Returns (the forward's output as it is, for the losses; the fitted answer)."""
         out = self(crop, image, box_info, camera=camera)
         seen = flip_forward(self, crop, image, box_info, camera, out) if flip else out
+        if towards is not None:
+            seen = self.turned(seen, towards, camera["C"])
         K, R = camera["K"], camera["R"]
         if fit_K is not None:
             seen, K = self.recamera(seen, camera["K"], fit_K, camera["C"]), fit_K
@@ -323,7 +332,31 @@ class Bike8dNet(nn.Module):
             K, R, box = as_crop_camera(K, R, box, self.cfg.crop_size)
         if self.cfg.fit_depth == "keypoints":
             seen = self.redepth(seen, K, camera["C"], box, R)
-        return out, self.fit(seen, K, camera["C"], box, R)
+        fitted = self.fit(seen, K, camera["C"], box, R)
+        return out, ({**fitted, "turned": seen["turned"]} if "turned" in seen else fitted)
+
+    def turned(self, out: dict, towards: torch.Tensor, C: torch.Tensor) -> dict:
+        """`out` with each bicycle that a cue says rides the other way turned round. towards (B,): +1 riding
+        towards the camera at C (B, 3), -1 away from it, 0 no cue (photos.rider reads it from the rider's
+        body). Where the frame's forward axis, on the ground, lies within TURN_DEG of the line of sight and
+        points the other way than the cue, the reading is mirrored across the vertical plane through its
+        ground point normal to the line of sight (kinematics.articulation.mirror_across): the keypoints
+        fall where they fell, in the other depth order -- the reading a front-for-rear mistake needs.
+        Adds out["turned"] (B,) bool."""
+        pose = out["pose"]
+        forward = euler_xyz_to_matrix(pose[:, list(ROTATION)])[:, :, 0].clone()
+        sight = C.to(pose.dtype) - pose[:, T_X : T_Z + 1]
+        forward[:, 1], sight[:, 1] = 0, 0  # on the ground plane (SPEC: y is down)
+        cos = (forward * sight).sum(-1) / (forward.norm(dim=-1) * sight.norm(dim=-1)).clamp_min(1e-9)
+        towards = towards.to(pose.device)
+        turn = (towards != 0) & (torch.sign(cos) != torch.sign(towards).to(cos.dtype))
+        turn &= cos.abs() >= math.cos(math.radians(TURN_DEG))
+        if not turn.any():
+            return {**out, "turned": turn}
+        kc, p = mirror_across(out["canonical"][turn], pose[turn], sight[turn])
+        canonical, new = out["canonical"].clone(), pose.clone()
+        canonical[turn], new[turn] = kc.to(canonical.dtype), p.to(pose.dtype)
+        return {**self._reposed({**out, "canonical": canonical}, new), "turned": turn}
 
     def redepth(self, out: dict, K, C, box, R=None) -> dict:
         """The forward's answer with its depth re-read from Dec_2DK's keypoints (model.fit_depth keypoints:

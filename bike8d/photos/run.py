@@ -8,7 +8,8 @@ of large photos needs the memory of one photo plus a batch. A photo that cannot 
 is not usable, is reported on one line and skipped; the others are still predicted, and the run ends
 with a summary and a non-zero exit. Outputs are written atomically:
 
-    OUT/predictions.json   SPEC §6 list (+ file_name, score, box_kind, heading_deg, pose_camera)
+    OUT/predictions.json   SPEC §6 list (+ file_name, score, box_kind, heading_deg, pose_camera; with a
+                           rider model rider_facing, and turned where it turned a reading round)
     OUT/run.json           the model, each photo's size and camera {K, C, R} with where K came from, errors
 
 Camera: K from --intrinsics, --fov, the photo's EXIF, the --fit-profile's field of view (photos.profiles)
@@ -16,6 +17,9 @@ or the SPEC default (camera_for); C and R from
 --camera FILE (images.read_camera_file, which may give K too), else from the image's own `camera` when
 --detections names a COCO dataset whose images carry one (all of K, C, R), else the SPEC's. The
 predictions are in that camera's world frame, with `pose_camera` in its axes.
+Rider model: --rider-pose MODEL.onnx, or "auto" for the one scripts/get_detector.py --rider-pose built
+(photos.rider.default_rider_pose); none by default. It tells which way each rider faces (photos.rider),
+and readings that disagree are turned round before the fit.
     OUT/<photo>.png        the picture (photos.draw), unless vis=False
 """
 
@@ -37,6 +41,7 @@ from bike8d.photos.detector import default_detector
 from bike8d.photos.draw import picture
 from bike8d.photos.images import camera_for, list_images, load_image
 from bike8d.photos.profiles import AUTO, fit_profile, resolve_profile, with_profile
+from bike8d.photos.rider import RiderPose, default_rider_pose
 from bike8d.predictor import Predictor
 
 log = logging.getLogger(__name__)
@@ -63,6 +68,7 @@ class PredictOptions:
     flip: bool | None = None  # --flip: the flip test (the network reads the photo mirrored too)
     fit_camera: str | None = None  # --fit-camera: network or photo (model.fit_camera; None: the model's)
     fit_profile: str = AUTO  # --fit-profile: photos.profiles, resolved (--fit-camera / --flip still win)
+    rider_pose: str | None = None  # --rider-pose: a body-pose ONNX, or AUTO: the one get_detector.py built
 
 
 def relative_names(paths: list[str], images: list[str]) -> dict[str, str]:
@@ -85,8 +91,8 @@ def _picture_name(name: str) -> str:
 
 
 class _Run:
-    def __init__(self, predictor: Predictor, out: Path, opts: PredictOptions):
-        self.predictor, self.out, self.opts = predictor, out, opts
+    def __init__(self, predictor: Predictor, out: Path, opts: PredictOptions, rider: RiderPose | None = None):
+        self.predictor, self.out, self.opts, self.rider = predictor, out, opts, rider
         self.pending: list[tuple] = []  # (image id, name, photo, camera, camera source, boxes, network's rgb)
         self.n_boxes = 0
         self.predictions: list[dict] = []
@@ -105,12 +111,18 @@ class _Run:
         if not self.pending:
             return
         items = [(rgb, [b.xywh for b in bx], K, iid) for iid, _, _, K, _, bx, rgb in self.pending]
-        results = self.predictor.predict_many(items)
-        for (iid, name, photo, K, source, boxes, _), preds in zip(self.pending, results):
-            for p, b in zip(preds, boxes):
+        towards = None
+        if self.rider is not None:  # the photo itself, not the segmenter's greyed one
+            towards = [self.rider.facing(photo.rgb, [b.xywh for b in bx], [b.kind for b in bx])
+                       for _, _, photo, _, _, bx, _ in self.pending]
+        results = self.predictor.predict_many(items, towards)
+        for n, ((iid, name, photo, K, source, boxes, _), preds) in enumerate(zip(self.pending, results)):
+            for j, (p, b) in enumerate(zip(preds, boxes)):
                 p["file_name"] = name
                 p["score"] = b.score
                 p["box_kind"] = b.kind
+                if towards is not None:
+                    p["rider_facing"] = int(towards[n][j])  # +1 towards the camera, -1 away, 0 no cue
             self.predictions += preds
             entry = {"id": iid, "file_name": name, "width": photo.width, "height": photo.height,
                      "camera": {"K": np.asarray(K.K).tolist(), "C": np.asarray(K.C).tolist(),
@@ -141,6 +153,20 @@ def _camera(photo, name: str, opts: PredictOptions, detections: Detections | Non
         return Camera(K=c.K, C=c.C, R=c.R, width=W, height=H), "dataset"
     K, source = camera_for(photo, opts.K, opts.fov, default_fov)
     return Camera(K=np.asarray(K, float), width=W, height=H), source
+
+
+def _rider(opts: PredictOptions) -> RiderPose | None:
+    """The rider model of --rider-pose (AUTO: the built one, which must be there); opts.rider_pose set to
+    its path."""
+    if opts.rider_pose == AUTO:
+        opts.rider_pose = default_rider_pose()
+        if opts.rider_pose is None:
+            raise Bike8dError("--rider-pose auto: no rider model built; python scripts/get_detector.py "
+                              "--rider-pose builds one")
+    if opts.rider_pose is None:
+        return None
+    log.info("which way each rider faces: %s", opts.rider_pose)
+    return RiderPose(opts.rider_pose)
 
 
 def predict_photos(paths: list[str], out: str | os.PathLike, opts: PredictOptions) -> dict:
@@ -196,7 +222,7 @@ def predict_photos(paths: list[str], out: str | os.PathLike, opts: PredictOption
         segmenter = Segmenter(opts.segmenter)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    run = _Run(predictor, out, opts)
+    run = _Run(predictor, out, opts, _rider(opts))
     if detections is not None:
         missing = sorted(set(n for n, b in detections.boxes.items() if b) - set(names.values()))
         for n in missing:
@@ -231,7 +257,7 @@ def predict_photos(paths: list[str], out: str | os.PathLike, opts: PredictOption
     box_source = ["--box", "--detections", "--detector"][sources.index(True)]
     summary = {"model": predictor.meta.get("path"), "keypoint_model": predictor.meta.get("keypoint_model"),
                "fit_profile": opts.fit_profile,
-               "segmenter": opts.segmenter, "box_source": box_source,
+               "segmenter": opts.segmenter, "rider_pose": opts.rider_pose, "box_source": box_source,
                "box_kind": opts.box_kind, "images": run.images, "errors": run.errors}
     write_json_atomic(out / "run.json", summary, indent=1)
     summary["pictures"] = run.pictures

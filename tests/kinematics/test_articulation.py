@@ -140,3 +140,32 @@ def test_flip_permutation_swaps_left_right():
     assert FLIP_PERMUTATION[LEFT_HANDLE] == RIGHT_HANDLE and FLIP_PERMUTATION[PEDAL_LEFT] == PEDAL_RIGHT
     assert FLIP_PERMUTATION[STEERING_AXIS_2] == STEERING_AXIS_2
     assert sorted(FLIP_PERMUTATION) == list(range(NUM_KEYPOINTS))
+
+
+def test_mirror_across_a_vertical_plane_is_the_reflection_of_the_posed_bicycle():
+    """mirror_across: the bicycle it returns, reposed, is the reflection of the posed one across the plane
+    through its ground point (renamed left for right) -- for a bicycle that is not itself symmetric and
+    planes at any yaw; twice is the identity; along x it is mirror_pose about the bicycle's own T."""
+    from bike8d.kinematics.articulation import mirror_across
+    from bike8d.kinematics.keypoints import FLIP_PERMUTATION
+    from bike8d.kinematics.pose import TRANSLATION, mirror_pose, sample_uniform
+
+    rng = np.random.default_rng(5)
+    pose = torch.as_tensor(sample_uniform(rng, 8))
+    kc = torch.as_tensor(KC[None] + rng.normal(0, 0.03, (8, *KC.shape)))
+    yaw = torch.as_tensor(rng.uniform(-np.pi, np.pi, 8))
+    n = torch.stack([torch.cos(yaw), torch.zeros_like(yaw), torch.sin(yaw)], -1)
+    kc2, pose2 = mirror_across(kc, pose, n)
+    T = pose[:, None, list(TRANSLATION)]
+    X = repose(kc, pose) - T
+    reflected = X - 2 * (X @ n[:, :, None]) * n[:, None, :] + T
+    np.testing.assert_allclose(repose(kc2, pose2), reflected[:, list(FLIP_PERMUTATION)], atol=1e-9)
+    np.testing.assert_allclose(pose2[:, list(TRANSLATION)], pose[:, list(TRANSLATION)])
+    kc3, pose3 = mirror_across(kc2, pose2, n)
+    np.testing.assert_allclose(repose(kc3, pose3), repose(kc, pose), atol=1e-9)
+    # the plane x = T_x: mirror_pose's rotation and articulation, its translation left where it was
+    _, along_x = mirror_across(kc, pose, n.new_tensor([1.0, 0.0, 0.0]).expand(8, 3))
+    expected = mirror_pose(pose)
+    expected[:, list(TRANSLATION)] = pose[:, list(TRANSLATION)]
+    kc0 = torch.as_tensor(KC)
+    np.testing.assert_allclose(repose(kc0, along_x), repose(kc0, expected), atol=1e-9)
