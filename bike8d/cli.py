@@ -104,7 +104,7 @@ def _serve(args):
 
     serve(args.host, args.port, model=args.model, keypoint_model=args.keypoint_model, data=args.data,
           detector=args.detector, detector_layout=args.detector_layout, detector_tiles=args.detector_tiles,
-          min_score=args.min_score, fit_profile=args.fit_profile)
+          min_score=args.min_score, fit_profile=args.fit_profile, rider_pose=args.rider_pose)
 
 
 def _train(args):
@@ -283,6 +283,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--fit-profile", choices=PROFILE_CHOICES, default="auto",  # photos.profiles
                    help="the test-time fit of `bike8d predict --fit-profile` for every photo served "
                    "(default auto, as predict's)")
+    s.add_argument("--rider-pose", default=None, metavar="MODEL.onnx",
+                   help="which way each rider faces, as `bike8d predict --rider-pose` (auto: the built one)")
     s.set_defaults(fn=_serve)
 
     s = sub.add_parser("train", help="train the 8D network")

@@ -101,7 +101,7 @@ def default_examples() -> Path | None:
 
 def create_app(predictor: Predictor, data: str | None = None, detector=None,
                examples: Path | None = None, limits: Limits | None = None,
-               profile: str = AUTO) -> FastAPI:
+               profile: str = AUTO, rider=None) -> FastAPI:
     """The app around one loaded `predictor`.
 
     Args:
@@ -112,6 +112,7 @@ def create_app(predictor: Predictor, data: str | None = None, detector=None,
         profile: the test-time fit for photos (photos.profiles, `bike8d predict --fit-profile`; AUTO
             resolved for the predictor's model): set on the predictor's model config here, and its field
             of view given to photos with no camera.
+        rider: a `photos.rider.RiderPose` (`predict --rider-pose`), or None.
     """
     limits = limits or Limits()
     profile = resolve_profile(profile, predictor.model.cfg)
@@ -137,10 +138,14 @@ def create_app(predictor: Predictor, data: str | None = None, detector=None,
         return store
 
     def predict_boxes(rgb: np.ndarray, boxes: list[Box], K: np.ndarray) -> list[dict]:
+        xywh = [b.xywh for b in boxes]
+        towards = None if rider is None else rider.facing(rgb, xywh, [b.kind for b in boxes])
         with forward_lock:
-            preds = predictor.predict(rgb, [b.xywh for b in boxes], K)
-        for p, b in zip(preds, boxes):
+            preds = predictor.predict(rgb, xywh, K, towards=towards)
+        for j, (p, b) in enumerate(zip(preds, boxes)):
             p["box_kind"] = b.kind
+            if towards is not None:
+                p["rider_facing"] = int(towards[j])
             if b.score is not None:
                 p["score"] = b.score
         return preds
@@ -187,7 +192,8 @@ def create_app(predictor: Predictor, data: str | None = None, detector=None,
 
     @app.get("/api/info", summary="The model, the keypoints and what this server offers")
     def info() -> dict:
-        return {"model": predictor.meta.get("path"), "fit_profile": profile, "keypoints": list(NAMES),
+        return {"model": predictor.meta.get("path"), "fit_profile": profile,
+                "rider_pose": None if rider is None else rider.path, "keypoints": list(NAMES),
                 "skeleton": [list(e) for e in SKELETON], "detector": detector is not None,
                 "labelling": None if store is None else str(store.root),
                 "limits": {"max_bytes": limits.max_bytes, "max_pixels": limits.max_pixels}}

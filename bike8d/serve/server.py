@@ -44,7 +44,7 @@ def _import_uvicorn():
 
 def build(model: str | None = None, data: str | None = None, detector: str | None = None,
           detector_layout: str = "auto", min_score: float = 0.3, fit_profile: str = AUTO,
-          detector_tiles: bool = False, keypoint_model: str | None = None):
+          detector_tiles: bool = False, keypoint_model: str | None = None, rider_pose: str | None = None):
     """The app with the model loaded (once): a checkpoint or run folder, else the shipped model; the
     detector given, else the one scripts/get_detector.py built (photos.detector.default_detector)."""
     _import_uvicorn()
@@ -56,8 +56,17 @@ def build(model: str | None = None, data: str | None = None, detector: str | Non
         log.info("boxes from the detector %s where none is given", detector)
     if detector is not None:
         det = OnnxDetector(detector, detector_layout, score_threshold=min_score, tiles=detector_tiles)
+    rider = None
+    if rider_pose is not None:
+        from bike8d.photos.rider import RiderPose, default_rider_pose
+
+        path = default_rider_pose() if rider_pose == "auto" else rider_pose
+        if path is None:
+            raise Bike8dError("--rider-pose auto: no rider model built; python scripts/get_detector.py "
+                              "--rider-pose builds one")
+        rider = RiderPose(path)
     return create_app(load_predictor(model, keypoint_model), data=data, detector=det,
-                      examples=default_examples(), profile=fit_profile)
+                      examples=default_examples(), profile=fit_profile, rider=rider)
 
 
 def load_predictor(model: str | None = None, keypoint_model: str | None = None):

@@ -240,3 +240,17 @@ def test_the_photo_profile_fits_through_square_pixels_of_the_spec_field_of_view(
     assert r.headers["X-Camera-Source"] == "fov"
     with pytest.raises(Bike8dError, match="unknown profile"):
         create_app(copy.deepcopy(tiny_predictor), profile="fast")
+
+
+def test_a_rider_model_gives_every_box_its_cue(tiny_predictor, tmp_path):
+    """create_app(rider=...): each prediction carries the rider model's cue, as `predict --rider-pose`."""
+    import copy
+
+    from bike8d.photos.rider import RiderPose
+    from tests.photos.test_rider import body, movenet_like
+
+    rider = RiderPose(movenet_like(tmp_path / "away.onnx", body(0.4, 0.6)))
+    client = TestClient(create_app(copy.deepcopy(tiny_predictor), rider=rider))
+    assert client.get("/api/info").json()["rider_pose"] == rider.path
+    r = post(client, "/api/predict", {"box": "10,20,100,80"})
+    assert r.status_code == 200 and r.json()[0]["rider_facing"] == -1
