@@ -32,6 +32,7 @@ import numpy as np
 
 from bike8d.errors import Bike8dError
 from bike8d.photos.boxes import Box, merge_cyclists
+from bike8d.photos.npm import built_model
 
 LAYOUTS = ("auto", "yolov8", "yolox", "nms")
 NUM_CLASSES = 80
@@ -45,13 +46,7 @@ DEFAULT_DETECTOR = os.path.join("~", ".cache", "bike8d", "detector", "centernet-
 def default_detector() -> str | None:
     """The detector `predict` falls back on when given no boxes: $BIKE8D_DETECTOR if set (it must then
     exist), else scripts/get_detector.py's output at DEFAULT_DETECTOR if it is there, else None."""
-    given = os.environ.get(DETECTOR_ENV)
-    if given:
-        if not os.path.isfile(given):
-            raise Bike8dError(f"${DETECTOR_ENV} {given}: no such file")
-        return given
-    path = os.path.expanduser(DEFAULT_DETECTOR)
-    return path if os.path.isfile(path) else None
+    return built_model(DETECTOR_ENV, DEFAULT_DETECTOR)
 
 
 def letterbox(rgb: np.ndarray, size: int, centre: bool) -> tuple[np.ndarray, float, float, float]:

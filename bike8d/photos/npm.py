@@ -38,3 +38,15 @@ def unpack(tgz: str | os.PathLike, dest: str | os.PathLike, members: list[str] |
     except tarfile.TarError as e:
         raise Bike8dError(f"{tgz}: not a package tarball ({e})") from None
     return os.path.join(os.fspath(dest), "package")
+
+
+def built_model(env: str, default: str) -> str | None:
+    """A model file a get_*.py script builds: $`env` if set (it must then exist), else `default` (with ~)
+    if it is there, else None."""
+    given = os.environ.get(env)
+    if given:
+        if not os.path.isfile(given):
+            raise Bike8dError(f"${env} {given}: no such file")
+        return given
+    path = os.path.expanduser(default)
+    return path if os.path.isfile(path) else None

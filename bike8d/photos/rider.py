@@ -27,6 +27,7 @@ import numpy as np
 from PIL import Image
 
 from bike8d.errors import Bike8dError
+from bike8d.photos.npm import built_model
 
 DEFAULT_RIDER_POSE = "~/.cache/bike8d/detector/movenet-thunder.onnx"  # scripts/get_detector.py --rider-pose
 RIDER_POSE_ENV = "BIKE8D_RIDER_POSE"
@@ -107,10 +108,4 @@ class RiderPose:
 def default_rider_pose() -> str | None:
     """The rider model of `predict --rider-pose auto`: $BIKE8D_RIDER_POSE if set (it must then exist), else
     scripts/get_detector.py --rider-pose's output if it is there, else None."""
-    given = os.environ.get(RIDER_POSE_ENV)
-    if given:
-        if not os.path.isfile(given):
-            raise Bike8dError(f"${RIDER_POSE_ENV} {given}: no such file")
-        return given
-    path = os.path.expanduser(DEFAULT_RIDER_POSE)
-    return path if os.path.isfile(path) else None
+    return built_model(RIDER_POSE_ENV, DEFAULT_RIDER_POSE)
