@@ -196,7 +196,7 @@ class Predictor:
         if towards is not None and len(towards) != len(items):
             raise Bike8dError(f"towards: {len(towards)} arrays for {len(items)} items")
         cfg = self.model.cfg
-        parts, meta = [], []  # per item: inputs; (item index, box, camera, image_id, the crop's box)
+        parts, meta = [], []  # per item: inputs; per box: (item, box, camera, image_id, crop box, cue)
         for n, (image, boxes, camera, image_id) in enumerate(items):
             image, boxes = _check_image(image), _check_boxes(boxes)
             if not len(boxes):
