@@ -305,8 +305,7 @@ def main() -> None:
                     help="horizontal field of view (deg) of photos without EXIF (default: SPEC camera's)")
     ap.add_argument("--segmenter", default=None, help="grey the background with this IS-Net ONNX first")
     ap.add_argument("--rider-pose", default=None, metavar="MODEL.onnx",
-                    help="which way each rider faces from this body-pose ONNX (`predict --rider-pose`; "
-                    "explicit here, where predict uses the built one by default)")
+                    help="which way each rider faces from this body-pose ONNX (`predict --rider-pose`)")
     ap.add_argument("--masks", default=None,
                     help="folder caching the segmenter's masks (one .npy a photo, keyed by model and photo)")
     ap.add_argument("--split", default="val", choices=["val", "train", "all"],

@@ -105,6 +105,18 @@ class RiderPose:
         return np.array([facing(self.body(rgb, rider_box(b, k))) for b, k in zip(boxes, kinds)], int)
 
 
+def rider_pose_path(given: str | None) -> str | None:
+    """The model of `--rider-pose`: None (no rider model), a path as it is, or "auto": the one
+    scripts/get_detector.py --rider-pose built (`default_rider_pose`), which must then be there."""
+    if given != "auto":
+        return given
+    path = default_rider_pose()
+    if path is None:
+        raise Bike8dError("--rider-pose auto: no rider model built; python scripts/get_detector.py "
+                          "--rider-pose builds one")
+    return path
+
+
 def default_rider_pose() -> str | None:
     """The rider model of `predict --rider-pose auto`: $BIKE8D_RIDER_POSE if set (it must then exist), else
     scripts/get_detector.py --rider-pose's output if it is there, else None."""

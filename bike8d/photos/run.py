@@ -11,6 +11,7 @@ with a summary and a non-zero exit. Outputs are written atomically:
     OUT/predictions.json   SPEC §6 list (+ file_name, score, box_kind, heading_deg, pose_camera; with a
                            rider model rider_facing, and turned where it turned a reading round)
     OUT/run.json           the model, each photo's size and camera {K, C, R} with where K came from, errors
+    OUT/<photo>.png        the picture (photos.draw), unless vis=False
 
 Camera: K from --intrinsics, --fov, the photo's EXIF, the --fit-profile's field of view (photos.profiles)
 or the SPEC default (camera_for); C and R from
@@ -18,9 +19,8 @@ or the SPEC default (camera_for); C and R from
 --detections names a COCO dataset whose images carry one (all of K, C, R), else the SPEC's. The
 predictions are in that camera's world frame, with `pose_camera` in its axes.
 Rider model: --rider-pose MODEL.onnx, or "auto" for the one scripts/get_detector.py --rider-pose built
-(photos.rider.default_rider_pose); none by default. It tells which way each rider faces (photos.rider),
+(photos.rider.rider_pose_path); none by default. It tells which way each rider faces (photos.rider),
 and readings that disagree are turned round before the fit.
-    OUT/<photo>.png        the picture (photos.draw), unless vis=False
 """
 
 from __future__ import annotations
@@ -41,7 +41,7 @@ from bike8d.photos.detector import default_detector
 from bike8d.photos.draw import picture
 from bike8d.photos.images import camera_for, list_images, load_image
 from bike8d.photos.profiles import AUTO, fit_profile, resolve_profile, with_profile
-from bike8d.photos.rider import RiderPose, default_rider_pose
+from bike8d.photos.rider import RiderPose, rider_pose_path
 from bike8d.predictor import Predictor
 
 log = logging.getLogger(__name__)
@@ -68,7 +68,7 @@ class PredictOptions:
     flip: bool | None = None  # --flip: the flip test (the network reads the photo mirrored too)
     fit_camera: str | None = None  # --fit-camera: network or photo (model.fit_camera; None: the model's)
     fit_profile: str = AUTO  # --fit-profile: photos.profiles, resolved (--fit-camera / --flip still win)
-    rider_pose: str | None = None  # --rider-pose: a body-pose ONNX, or AUTO: the one get_detector.py built
+    rider_pose: str | None = None  # --rider-pose: a body-pose ONNX, or "auto": the one get_detector.py built
 
 
 def relative_names(paths: list[str], images: list[str]) -> dict[str, str]:
@@ -156,13 +156,8 @@ def _camera(photo, name: str, opts: PredictOptions, detections: Detections | Non
 
 
 def _rider(opts: PredictOptions) -> RiderPose | None:
-    """The rider model of --rider-pose (AUTO: the built one, which must be there); opts.rider_pose set to
-    its path."""
-    if opts.rider_pose == AUTO:
-        opts.rider_pose = default_rider_pose()
-        if opts.rider_pose is None:
-            raise Bike8dError("--rider-pose auto: no rider model built; python scripts/get_detector.py "
-                              "--rider-pose builds one")
+    """The rider model of --rider-pose (photos.rider.rider_pose_path); opts.rider_pose set to its path."""
+    opts.rider_pose = rider_pose_path(opts.rider_pose)
     if opts.rider_pose is None:
         return None
     log.info("which way each rider faces: %s", opts.rider_pose)

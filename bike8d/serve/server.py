@@ -56,15 +56,10 @@ def build(model: str | None = None, data: str | None = None, detector: str | Non
         log.info("boxes from the detector %s where none is given", detector)
     if detector is not None:
         det = OnnxDetector(detector, detector_layout, score_threshold=min_score, tiles=detector_tiles)
-    rider = None
-    if rider_pose is not None:
-        from bike8d.photos.rider import RiderPose, default_rider_pose
+    from bike8d.photos.rider import RiderPose, rider_pose_path
 
-        path = default_rider_pose() if rider_pose == "auto" else rider_pose
-        if path is None:
-            raise Bike8dError("--rider-pose auto: no rider model built; python scripts/get_detector.py "
-                              "--rider-pose builds one")
-        rider = RiderPose(path)
+    path = rider_pose_path(rider_pose)
+    rider = None if path is None else RiderPose(path)
     return create_app(load_predictor(model, keypoint_model), data=data, detector=det,
                       examples=default_examples(), profile=fit_profile, rider=rider)
 
