@@ -34,7 +34,7 @@ import sys
 import urllib.request
 from pathlib import Path
 
-from bike8d.atomic import write_json_atomic, write_text_atomic
+from bike8d.atomic import write_bytes_atomic, write_json_atomic, write_text_atomic
 from bike8d.data.coco import ANNOTATIONS, CATEGORY
 from bike8d.kinematics.keypoints import NAMES
 
@@ -102,20 +102,39 @@ def merge_second(parts: list[Path]) -> None:
     print(f"{LABELS}: {n} second labellings added")
 
 
+def stored(data: bytes, p: dict) -> bytes:
+    """The bytes of the photo as it was labelled, from its source file's bytes `data`.
+
+    Labelled copies were stored three ways: the source file itself (most JPEGs at scale 1), the source
+    decoded, EXIF-rotated, resized by the recorded scale and saved as JPEG q90, or that saved once more.
+    The one whose sha256 is the label's is returned; when none is (another JPEG encoder), the q90 copy,
+    which has the labelled photo's pixel grid."""
+    from PIL import Image, ImageOps
+
+    def q90(raw: bytes) -> bytes:
+        im = ImageOps.exif_transpose(Image.open(io.BytesIO(raw))).convert("RGB")
+        if p.get("scale", 1.0) != 1.0:
+            im = im.resize((p["width"], p["height"]), Image.LANCZOS)
+        buf = io.BytesIO()
+        im.save(buf, format="JPEG", quality=90)
+        return buf.getvalue()
+
+    once = q90(data)
+    for candidate in (data, once, q90(once)):
+        if hashlib.sha256(candidate).hexdigest() == p["sha256"]:
+            return candidate
+    return once
+
+
 def fetch(p: dict, dest: Path) -> bool:
-    """The photo from its source URL, stored the way it was labelled (scale, JPEG q90). False when offline."""
+    """The photo from its source URL, stored the way it was labelled (`stored`). False when offline."""
     s = p["source"]
     url = f"https://raw.githubusercontent.com/{s['repo']}/{s['commit']}/{s['path']}"
     try:
         data = urllib.request.urlopen(url, timeout=30).read()
     except OSError:
         return False
-    from PIL import Image, ImageOps
-
-    im = ImageOps.exif_transpose(Image.open(io.BytesIO(data))).convert("RGB")
-    if p.get("scale", 1.0) != 1.0:
-        im = im.resize((p["width"], p["height"]), Image.LANCZOS)
-    im.save(dest, quality=90)
+    write_bytes_atomic(dest, stored(data, p))
     return True
 
 

@@ -284,3 +284,28 @@ def test_merge_second_adds_labellings_and_refuses_bad_ones(tmp_path, monkeypatch
     part.write_text(json.dumps([{"file_name": "nope.jpg", "bicycles": []}]))
     with pytest.raises(SystemExit, match="nope.jpg: no such photo"):
         mod.merge_second([part])
+
+
+def test_stored_gives_back_the_labelled_bytes_of_each_storing():
+    """A source file's bytes become the labelled copy whichever way it was stored: the file itself, one
+    JPEG q90 save at the recorded scale, or that saved again; another encoder's bytes fall back to the
+    single save at the labelled size."""
+    import hashlib
+    import io
+
+    from PIL import Image
+
+    mod = load_script("scripts/real_dev.py")
+    raw = (ROOT / "benchmarks" / "real_dev" / "images" / "b_darknet_dog.jpg").read_bytes()
+    w, h = Image.open(io.BytesIO(raw)).size
+    half = {"scale": 0.5, "width": w // 2, "height": h // 2}
+    once = mod.stored(raw, {**half, "sha256": "0" * 64})  # no match: the single save
+    assert Image.open(io.BytesIO(once)).size == (w // 2, h // 2) and once != raw
+    buf = io.BytesIO()
+    Image.open(io.BytesIO(once)).save(buf, format="JPEG", quality=90)
+    twice = buf.getvalue()
+    assert twice != once
+    sha = lambda b: hashlib.sha256(b).hexdigest()  # noqa: E731
+    assert mod.stored(raw, {"scale": 1.0, "width": w, "height": h, "sha256": sha(raw)}) == raw
+    assert mod.stored(raw, {**half, "sha256": sha(once)}) == once
+    assert mod.stored(raw, {**half, "sha256": sha(twice)}) == twice
