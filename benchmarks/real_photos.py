@@ -59,7 +59,7 @@ from bike8d.photos.boxes import iou, merge_cyclists
 from bike8d.photos.draw import MAX_SIDE, overlay
 from bike8d.photos.images import camera_for, load_image
 from bike8d.photos.profiles import AUTO, CHOICES, fit_profile, resolve_profile, with_profile
-from bike8d.photos.rider import RiderPose
+from bike8d.photos.rider import RiderPose, rider_pose_path
 from bike8d.predictor import Predictor
 
 KINDS = {"cyclist": "bbox", "bicycle": "bbox_bicycle"}
@@ -304,8 +304,9 @@ def main() -> None:
     ap.add_argument("--fov", type=float, default=None,
                     help="horizontal field of view (deg) of photos without EXIF (default: SPEC camera's)")
     ap.add_argument("--segmenter", default=None, help="grey the background with this IS-Net ONNX first")
-    ap.add_argument("--rider-pose", default=None, metavar="MODEL.onnx",
-                    help="which way each rider faces from this body-pose ONNX (`predict --rider-pose`)")
+    ap.add_argument("--rider-pose", default=None, metavar="MODEL.onnx|auto",
+                    help="which way each rider faces from this body-pose ONNX, or auto: the one "
+                         "get_detector.py --rider-pose built (as `predict --rider-pose`)")
     ap.add_argument("--masks", default=None,
                     help="folder caching the segmenter's masks (one .npy a photo, keyed by model and photo)")
     ap.add_argument("--split", default="val", choices=["val", "train", "all"],
@@ -363,6 +364,7 @@ def main() -> None:
         seen = {i: seg.suppress(rgb, cached_mask(seg, rgb, args.masks, images[i]["file_name"]))
                 for i, rgb in seen.items()}
     found = detected(args, photos, anns) if args.detector else None
+    args.rider_pose = rider_pose_path(args.rider_pose)
     rider = RiderPose(args.rider_pose) if args.rider_pose else None
     metrics, tiles = {"model": pred.meta.get("path"), "keypoint_model": pred.meta.get("keypoint_model"),
                       "fit_profile": args.fit_profile, "rider_pose": args.rider_pose,
