@@ -59,7 +59,7 @@ from bike8d.photos.boxes import iou, merge_cyclists
 from bike8d.photos.draw import MAX_SIDE, overlay
 from bike8d.photos.images import camera_for, load_image
 from bike8d.photos.profiles import AUTO, CHOICES, fit_profile, resolve_profile, with_profile
-from bike8d.photos.rider import RiderPose, rider_pose_path
+from bike8d.photos.rider import load_rider_pose
 from bike8d.predictor import Predictor
 
 KINDS = {"cyclist": "bbox", "bicycle": "bbox_bicycle"}
@@ -349,6 +349,8 @@ def main() -> None:
     images = {im["id"]: im for im in doc["images"] if im["id"] in used}
     if args.rescore:
         return rescore(args, anns, images, earlier)
+    rider = load_rider_pose(args.rider_pose)  # a missing model is refused before the network loads
+    args.rider_pose = None if rider is None else rider.path
     kw = {"flip": args.flip or None, "keypoint_model": args.keypoint_model}  # flip None: the model's own
     pred = Predictor.from_checkpoint(args.model, **kw) if args.model else Predictor.from_pretrained(**kw)
     args.fit_profile = resolve_profile(args.fit_profile, pred.model.cfg)
@@ -364,8 +366,6 @@ def main() -> None:
         seen = {i: seg.suppress(rgb, cached_mask(seg, rgb, args.masks, images[i]["file_name"]))
                 for i, rgb in seen.items()}
     found = detected(args, photos, anns) if args.detector else None
-    args.rider_pose = rider_pose_path(args.rider_pose)
-    rider = RiderPose(args.rider_pose) if args.rider_pose else None
     metrics, tiles = {"model": pred.meta.get("path"), "keypoint_model": pred.meta.get("keypoint_model"),
                       "fit_profile": args.fit_profile, "rider_pose": args.rider_pose,
                       "segmenter": args.segmenter, "fov": args.fov, "detector": args.detector,

@@ -117,6 +117,12 @@ def rider_pose_path(given: str | None) -> str | None:
     return path
 
 
+def load_rider_pose(given: str | None) -> RiderPose | None:
+    """The RiderPose of `--rider-pose` (None, a path, or "auto": rider_pose_path), or None without one."""
+    path = rider_pose_path(given)
+    return None if path is None else RiderPose(path)
+
+
 def default_rider_pose() -> str | None:
     """The rider model of `predict --rider-pose auto`: $BIKE8D_RIDER_POSE if set (it must then exist), else
     scripts/get_detector.py --rider-pose's output if it is there, else None."""

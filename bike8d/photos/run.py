@@ -41,7 +41,7 @@ from bike8d.photos.detector import default_detector
 from bike8d.photos.draw import picture
 from bike8d.photos.images import camera_for, list_images, load_image
 from bike8d.photos.profiles import AUTO, fit_profile, resolve_profile, with_profile
-from bike8d.photos.rider import RiderPose, rider_pose_path
+from bike8d.photos.rider import RiderPose, load_rider_pose
 from bike8d.predictor import Predictor
 
 log = logging.getLogger(__name__)
@@ -156,12 +156,12 @@ def _camera(photo, name: str, opts: PredictOptions, detections: Detections | Non
 
 
 def _rider(opts: PredictOptions) -> RiderPose | None:
-    """The rider model of --rider-pose (photos.rider.rider_pose_path); opts.rider_pose set to its path."""
-    opts.rider_pose = rider_pose_path(opts.rider_pose)
-    if opts.rider_pose is None:
-        return None
-    log.info("which way each rider faces: %s", opts.rider_pose)
-    return RiderPose(opts.rider_pose)
+    """The rider model of --rider-pose (photos.rider.load_rider_pose); opts.rider_pose set to its path."""
+    rider = load_rider_pose(opts.rider_pose)
+    opts.rider_pose = None if rider is None else rider.path
+    if rider is not None:
+        log.info("which way each rider faces: %s", rider.path)
+    return rider
 
 
 def predict_photos(paths: list[str], out: str | os.PathLike, opts: PredictOptions) -> dict:
@@ -201,6 +201,7 @@ def predict_photos(paths: list[str], out: str | os.PathLike, opts: PredictOption
 
         detector = OnnxDetector(opts.detector, opts.detector_layout, score_threshold=opts.min_score,
                                 tiles=opts.detector_tiles)
+    rider = _rider(opts)  # a missing rider model is refused before the model loads, as the detector is
     if opts.fit_profile != AUTO:
         fit_profile(opts.fit_profile)  # an unknown name is refused before the model loads
     kw = dict(batch_size=opts.batch_size, flip=opts.flip, keypoint_model=opts.keypoint_model)
@@ -217,7 +218,7 @@ def predict_photos(paths: list[str], out: str | os.PathLike, opts: PredictOption
         segmenter = Segmenter(opts.segmenter)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    run = _Run(predictor, out, opts, _rider(opts))
+    run = _Run(predictor, out, opts, rider)
     if detections is not None:
         missing = sorted(set(n for n, b in detections.boxes.items() if b) - set(names.values()))
         for n in missing:

@@ -56,10 +56,9 @@ def build(model: str | None = None, data: str | None = None, detector: str | Non
         log.info("boxes from the detector %s where none is given", detector)
     if detector is not None:
         det = OnnxDetector(detector, detector_layout, score_threshold=min_score, tiles=detector_tiles)
-    from bike8d.photos.rider import RiderPose, rider_pose_path
+    from bike8d.photos.rider import load_rider_pose
 
-    path = rider_pose_path(rider_pose)
-    rider = None if path is None else RiderPose(path)
+    rider = load_rider_pose(rider_pose)
     return create_app(load_predictor(model, keypoint_model), data=data, detector=det,
                       examples=default_examples(), profile=fit_profile, rider=rider)
 
