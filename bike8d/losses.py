@@ -37,10 +37,11 @@ from bike8d.kinematics.pose import (
 )
 
 TERMS = ("R", "T", "ps", "3D", "2DK", "2Dcon", "aux")  # the paper's seven
-EXTRA_TERMS = ("heat", "near", "reproj")  # ours, off by default (weight 0): loss_heat, loss_near, loss_reproj
+EXTRA_TERMS = ("heat", "near", "reproj", "heading")  # ours, off by default (weight 0): loss_heat, ...
 ALL_TERMS = TERMS + EXTRA_TERMS
-REAL_TERMS = ("2DK", "aux", "heat", "reproj")  # what a real (2D-only) batch can supervise
-REAL_ONLY_TERMS = ("reproj",)  # never on a synthetic batch (its 3D labels say more)
+REAL_TERMS = ("2DK", "aux", "heat", "reproj", "heading")  # what a real batch can supervise
+REAL_ONLY_TERMS = ("reproj", "heading")  # never on a synthetic batch (its 3D labels say more)
+POSE_REAL_TERMS = ("reproj", "heading")  # real terms that reach the pose heads (the whole network trains)
 CON_TO = ("all", "no_translation", "keypoints")  # loss.con_to: what L_2Dcon's gradient reaches
 # Ablation rows of the paper's Table 4 and its 6D mode, as `disabled` lists.
 ABLATIONS: dict[str, tuple[str, ...]] = {
@@ -68,6 +69,7 @@ class LossConfig:
     beta_reproj: float = 0.0  # real batches: the pose's projected keypoints at the labelled ones: 0 = off
     reproj_scale: float = 0.2  # its robust scale, normalised crop units (Cauchy: larger errors count less)
     reproj_align: bool = False  # score the projection after its best 2D shift and scale (loss_reproj)
+    beta_heading: float = 0.0  # real batches: theta_y against the labelled heading (loss_heading): 0 = off
     near_min_depth_m: float = 0.05  # pairs whose depths differ less carry no near/far label
     disabled: list[str] = field(
         default_factory=list
@@ -327,6 +329,15 @@ def loss_near(out, batch, min_depth_m: float) -> torch.Tensor:
     return torch.stack(losses).sum() / torch.stack(weights).sum().clamp_min(1)
 
 
+def loss_heading(out, batch) -> torch.Tensor:
+    """Real batches: the squared chord of the network's theta_y against the labelled heading (the
+    dataset's `heading_deg`, camera frame; data.loader.heading_target), over the items that have one.
+    The label follows the frame, as theta_y does (the heading of SPEC §3 with no tilt or steering)."""
+    m = batch["has_heading"].to(out["theta_y_vec"].dtype)
+    e = _chord(out["theta_y_vec"], batch["heading_deg"])
+    return (e * m).sum() / m.sum().clamp(min=1.0)
+
+
 def loss_aux(out, batch) -> torch.Tensor:
     return ((out["aux"] - batch["box_info"][:, :2].to(out["aux"].dtype)) ** 2).mean()
 
@@ -342,7 +353,7 @@ def compute_losses(
     perspective: bool = False,
 ) -> dict[str, torch.Tensor]:
     """The active (unweighted) terms as {name: scalar}; a real batch gets only REAL_TERMS (2DK, aux, heat,
-    reproj), a synthetic one every term but REAL_ONLY_TERMS.
+    reproj, heading), a synthetic one every term but REAL_ONLY_TERMS.
     pairs: how Dec_2DK names the left/right pairs (model.keypoint_pairs): "named" (the SPEC's left /
     right), "either" (no identity: the better assignment is scored) or "depth" (nearer, farther).
     perspective: the crops are perspective crops (model.perspective_crop): projections onto them by P_b."""
@@ -369,6 +380,8 @@ def compute_losses(
             terms[name] = loss_near(out, batch, cfg.near_min_depth_m)
         elif name == "reproj":
             terms[name] = loss_reproj(out, batch, cfg.reproj_scale, cfg.reproj_align, perspective)
+        elif name == "heading":
+            terms[name] = loss_heading(out, batch)
     return terms
 
 

@@ -35,7 +35,7 @@ from bike8d.data.looks import Looks
 from bike8d.errors import Bike8dError
 from bike8d.evaluate import eval_dataset, ground_truth, predict
 from bike8d.geometry.camera import spec_cameras
-from bike8d.losses import REAL_TERMS, LossConfig, compute_losses, total_loss
+from bike8d.losses import POSE_REAL_TERMS, REAL_TERMS, LossConfig, compute_losses, total_loss
 from bike8d.model.checkpoint import (
     BEST,
     LAST,
@@ -178,6 +178,19 @@ def collate(items: list[dict]) -> dict:
     return torch.utils.data.default_collate(items)
 
 
+def check_heading_labels(cfg: Config, samples, root: str) -> None:
+    """loss.beta_heading needs a fixed-camera network (its theta_y is the camera frame's, as the labels
+    are) and real samples that carry `heading_deg`."""
+    if "heading" not in cfg.loss.active(REAL_TERMS):
+        return
+    if cfg.model.camera_aware:
+        raise Bike8dError("loss.beta_heading: the labelled headings are camera-frame angles; a "
+                          "camera-aware network (model.camera_aware) predicts world-frame ones - set it to 0")
+    if not any(s.heading_deg is not None for s in samples):
+        raise Bike8dError(f"loss.beta_heading: no annotation of {os.path.join(root, 'annotations.json')}'s "
+                          "train split has a heading_deg - label them (benchmarks/real_dev) or set it to 0")
+
+
 def set_real_mode(model: Bike8dNet) -> None:
     """Train mode for the modules a real batch updates, eval mode (frozen BN stats, no dropout) elsewhere."""
     model.eval()
@@ -217,15 +230,18 @@ def synthetic_step(model, optimizer, batch: dict, cfg: Config) -> dict[str, torc
 
 def real_step(model, optimizer, batch: dict, cfg: Config) -> dict[str, torch.Tensor]:
     """beta5 L_2DK + beta7 L_aux (+ heat) on a real batch, updating only the REAL_GROUPS modules; with
-    loss.beta_reproj the pose's projection is scored too (losses.loss_reproj) and every trainable module
-    learns from it (batch norm statistics outside REAL_GROUPS stay frozen all the same)."""
+    loss.beta_reproj the pose's projection is scored too (losses.loss_reproj), with loss.beta_heading its
+    theta_y against the labelled heading (losses.loss_heading), and every trainable module learns from
+    them (batch norm statistics outside REAL_GROUPS stay frozen all the same)."""
     net = _unwrap(model)
     set_real_mode(net)
-    reproj = "reproj" in cfg.loss.active(REAL_TERMS)
+    active = cfg.loss.active(REAL_TERMS)
+    reproj = "reproj" in active
+    pose = any(t in active for t in POSE_REAL_TERMS)
     # a fixed-camera network sees every image through the SPEC camera: its pose projects through that one
     # (spec_cameras: the whole batch, its K, C, R replaced)
     camera = batch if net.cfg.camera_aware or not reproj else spec_cameras(batch)
-    out = model(batch["crop"], batch["image"], batch["box_info"], real=not reproj, camera=camera,
+    out = model(batch["crop"], batch["image"], batch["box_info"], real=not pose, camera=camera,
                 feats_k=batch.get("feats_k"))
     terms = compute_losses(out, camera, cfg.loss, real=True, pairs=net.cfg.keypoint_pairs,
                            perspective=net.cfg.perspective_crop)
@@ -234,7 +250,7 @@ def real_step(model, optimizer, batch: dict, cfg: Config) -> dict[str, torch.Ten
     loss = total_loss(terms, cfg.loss)
     optimizer.zero_grad(set_to_none=True)
     loss.backward()
-    if not reproj:
+    if not pose:
         keep = {id(p) for p in net.real_parameters()}
         for p in net.parameters():
             if id(p) not in keep:
@@ -446,6 +462,7 @@ def train(cfg: Config, data: str, out: str, real: str | None = None, resume: boo
         real_ds = RealDataset(real_samples, real, mc.crop_size, mc.image_size, flip_p=cfg.train.flip_p,
                               box_kind=cfg.train.box_kind, perspective=mc.perspective_crop,
                               edge_context=mc.edge_context)
+        check_heading_labels(cfg, real_samples, real)
 
     net = build_network(mc, torch.tensor(kappa_mu(train_samples))).to(device)
     if cfg.train.channels_last:

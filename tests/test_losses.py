@@ -9,7 +9,16 @@ from bike8d.errors import Bike8dError
 from bike8d.kinematics.articulation import heading, repose
 from bike8d.kinematics.keypoints import LEFT_HANDLE, PEDAL_LEFT, PEDAL_RIGHT
 from bike8d.kinematics.pose import DOMAIN_CENTRE, DOMAIN_HALF, T_X, T_Z, THETA_P, THETA_S, THETA_X, THETA_Y
-from bike8d.losses import ABLATIONS, CON_TO, TERMS, LossConfig, compute_losses, loss_reproj, total_loss
+from bike8d.losses import (
+    ABLATIONS,
+    CON_TO,
+    TERMS,
+    LossConfig,
+    compute_losses,
+    loss_heading,
+    loss_reproj,
+    total_loss,
+)
 from tests.model.toydata import make_synthetic_set, truth_batch
 
 DELTA_SCALE = 0.1
@@ -172,6 +181,32 @@ def test_reprojection_term_known_values(batch):
     bent = batch["kp2d"].clone()
     bent[:, 0] += torch.tensor([0.3, 0.0])
     assert float(loss_reproj(out, {**batch, "kp2d": bent}, 0.2, align=True)) > 1e-4
+
+
+def test_heading_term_known_values(batch):
+    """loss_heading: 0 at the labelled heading, the squared chord 4 sin^2(err / 2) / pi^2 (~ (err / 180
+    deg)^2), 4 / pi^2 half a turn off, items without a label left out; on real batches only."""
+    out, kmu = truth(batch)
+    B = batch["pose"].shape[0]
+    labelled = {**batch, "heading_deg": batch["pose"][:, THETA_Y], "has_heading": torch.ones(B)}
+    cfg = LossConfig(beta_heading=1.0)
+    assert "heading" not in compute_losses(out, labelled, cfg, kmu, DELTA_SCALE)
+    real = compute_losses(out, labelled, cfg, kmu, DELTA_SCALE, real=True)
+    assert set(real) == {"2DK", "aux", "heading"}
+    assert float(real["heading"]) == pytest.approx(0.0, abs=1e-10)
+    for err in (1.0, 10.0):
+        off = {**labelled, "heading_deg": labelled["heading_deg"] + err}
+        want = 4 * math.sin(math.radians(err) / 2) ** 2 / math.pi**2
+        assert float(loss_heading(out, off)) == pytest.approx(want, rel=1e-5)
+        assert want == pytest.approx((err / 180.0) ** 2, rel=3e-3)
+    turned = {**labelled, "heading_deg": labelled["heading_deg"] + 180.0}
+    assert float(loss_heading(out, turned)) == pytest.approx(4 / math.pi**2, rel=1e-6)
+    # one item labelled half a turn off, the rest unlabelled: the mean over the labelled one alone
+    mask = torch.zeros(B)
+    mask[0] = 1.0
+    one = float(loss_heading(out, {**turned, "has_heading": mask}))
+    assert one == pytest.approx(4 / math.pi**2, rel=1e-6)
+    assert float(loss_heading(out, {**turned, "has_heading": torch.zeros(B)})) == 0.0
 
 
 def test_unknown_or_all_off_terms_are_errors(batch):

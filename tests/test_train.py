@@ -15,14 +15,15 @@ import torch
 import yaml
 from PIL import Image
 
-from bike8d.data.loader import RealDataset, SyntheticDataset, kappa_mu, load_split
+from bike8d.data.loader import RealDataset, SyntheticDataset, heading_target, kappa_mu, load_split
 from bike8d.errors import Bike8dError
 from bike8d.evaluate import evaluate_checkpoint
+from bike8d.kinematics.pose import THETA_Y, mirror_pose
 from bike8d.model.checkpoint import default_weights, model_config, read_checkpoint
 from bike8d.model.config import FIT_PREFIX, network_fields
 from bike8d.model.network import build_network
 from bike8d.predictor import Predictor
-from bike8d.train import Config, collate, load_config, real_step, synthetic_step, train
+from bike8d.train import Config, check_heading_labels, collate, load_config, real_step, synthetic_step, train
 from tests.model.toydata import TINY_MODEL, make_real_set, make_synthetic_set
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -211,6 +212,65 @@ def test_reprojection_on_real_batches_teaches_the_pose_heads(sets):
     for _ in range(20):
         last = float(real_step(net, opt, batch, cfg)["real_reproj"])
     assert last < 0.5 * first
+
+
+def test_real_items_carry_the_labelled_heading_mirrored_with_the_image(sets):
+    """A flipped photo's heading target is the mirror image's theta_y (kinematics.pose.mirror_pose);
+    unlabelled samples get a zero mask."""
+    _, real = sets
+    _, r = load_split(real, "train", synthetic=False)
+    ds = RealDataset(r, real, 32, 32, flip_p=0.5)
+    flips = set()
+    for i in range(len(r)):
+        item = ds[(i, i)]
+        h = r[i].heading_deg
+        flipped = not np.isclose(float(item["heading_deg"]), h, atol=1e-4)
+        flips.add(flipped)
+        want = float(mirror_pose(np.array([0, 0, 0, h, 0, 0, 0, 5.0]))[THETA_Y]) if flipped else h
+        assert float(item["heading_deg"]) == pytest.approx(want, abs=1e-4) and float(item["has_heading"]) == 1
+    assert flips == {True, False}  # both cases were drawn
+    known = ((0.0, True, -180.0), (90.0, True, 90.0), (-60.0, True, -120.0), (30.0, False, 30.0))
+    for h, flip, want in known:
+        assert float(heading_target(h, flip)[0]) == pytest.approx(want)
+    assert [float(x) for x in heading_target(None, True)] == [0.0, 0.0]
+
+
+def test_heading_on_real_batches_teaches_the_rotation_head(sets):
+    """With loss.beta_heading a real batch moves Dec_R (without it Dec_R never learns from a photo),
+    leaving the batch-norm statistics outside REAL_GROUPS as they were; the term lowers on repeating the
+    batch. It refuses a camera-aware network and a real set without headings."""
+    synth, real = sets
+    _, s = load_split(synth, "train", synthetic=True)
+    _, r = load_split(real, "train", synthetic=False)
+    batch = collate([RealDataset(r, real, 32, 32)[(i, i)] for i in range(4)])
+    moved_by = {}
+    for beta in (0.0, 1.0):  # the paper's real terms alone, then the heading alone
+        torch.manual_seed(0)
+        only = ["loss.beta_2DK=0", "loss.beta_aux=0"] if beta else []
+        cfg = load_config(None, [f"model.{k}={json.dumps(v)}" for k, v in TINY_MODEL.items()]
+                          + [f"loss.beta_heading={beta}"] + only)
+        net = build_network(cfg.model, torch.tensor(kappa_mu(s)))
+        opt = torch.optim.Adam(net.parameters(), lr=1e-3)
+        before = {k: v.clone() for k, v in net.state_dict().items()}
+        logs = real_step(net, opt, batch, cfg)
+        moved_by[beta] = {k.split(".", 1)[0] for k, v in net.state_dict().items()
+                          if not torch.equal(v, before[k])}
+        for k, v in net.state_dict().items():
+            if k.split(".", 1)[0] not in net.REAL_GROUPS and ("running_" in k or "num_batches" in k):
+                assert torch.equal(v, before[k]), k
+        if beta:
+            first = float(logs["real_heading"])
+            for _ in range(40):
+                last = float(real_step(net, opt, batch, cfg)["real_heading"])
+            assert last < 0.5 * first
+    assert "dec_r" not in moved_by[0.0] and "dec_r" in moved_by[1.0]
+    cfg = load_config(None, ["loss.beta_heading=1.0", "model.camera_aware=true"])
+    with pytest.raises(Bike8dError, match="camera-aware"):
+        check_heading_labels(cfg, r, real)
+    for x in r:
+        x.heading_deg = None
+    with pytest.raises(Bike8dError, match=r"annotations\.json's train split has a heading_deg"):
+        check_heading_labels(load_config(None, ["loss.beta_heading=1.0"]), r, real)
 
 
 def test_full_run_outputs(full_run, sets):

@@ -79,6 +79,7 @@ class Sample:
     R: np.ndarray = field(default_factory=_identity)  # (3, 3) world -> camera (SPEC §1)
     default_camera: bool = False  # True when the image had no "camera" and the SPEC default was used
     bbox_bicycle: np.ndarray | None = None  # (4,) the bicycle's own box (SPEC §5), when given
+    heading_deg: float | None = None  # a real label's heading (camera frame, degrees), when given
 
     @property
     def complete_3d(self) -> bool:
@@ -216,6 +217,11 @@ def _sample(a, images: dict[int, Image], where: str) -> Sample:
                bike_id=a.get("bike_id"), rider_id=a.get("rider_id"))
     if a.get("bbox_bicycle") is not None:
         s.bbox_bicycle = _box(a["bbox_bicycle"], f"{where}.bbox_bicycle")
+    if a.get("heading_deg") is not None:  # beyond SPEC §5: the real dev set's labelled heading
+        h = as_array(a["heading_deg"], (), f"{where}.heading_deg")
+        if not -180.0 <= h <= 180.0:
+            raise Bike8dError(f"{where}.heading_deg: expected degrees in [-180, 180], got {float(h)}")
+        s.heading_deg = float(h)
     if a.get("pose8d") is not None:
         if not isinstance(a["pose8d"], dict):
             raise Bike8dError(f"{where}.pose8d: expected an object with the 8 named parameters")

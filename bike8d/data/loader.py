@@ -427,7 +427,17 @@ class RealDataset(torch.utils.data.Dataset):
                          perspective=self.perspective)
         item["given_box"] = torch.from_numpy(mirror_box(given, rgb.shape[1]) if flip else given)
         item["index"] = torch.tensor(index)
+        item["heading_deg"], item["has_heading"] = heading_target(s.heading_deg, flip)
         return item
+
+
+def heading_target(heading_deg: float | None, flip: bool) -> tuple[torch.Tensor, torch.Tensor]:
+    """A real label's heading (camera frame, degrees) as a loss target and its mask: a mirrored image
+    (u -> W - u) points the other way along x, h -> 180 - h; no label: (0, 0)."""
+    if heading_deg is None:
+        return torch.tensor(0.0), torch.tensor(0.0)
+    h = 180.0 - heading_deg if flip else heading_deg
+    return torch.tensor((h + 180.0) % 360.0 - 180.0), torch.tensor(1.0)
 
 
 def load_split(root: str, split: str | None, *, synthetic: bool):

@@ -48,6 +48,8 @@ def test_real_dataset_defaults_camera_and_has_no_3d(tmp_path):
     ({"box3d_canonical": {"min": [0, 0, 0], "max": [1, 0, 1]}}, r"box3d_canonical: min .* below max"),
     ({"split": "test"}, r"annotations\[0\] \(id 1\)\.split"),
     ({"keypoints": [0, 0, 5] * 11}, r"annotations\[0\] \(id 1\)\.keypoints: visibility"),
+    ({"heading_deg": 200}, r"annotations\[0\] \(id 1\)\.heading_deg: expected degrees in \[-180, 180\]"),
+    ({"heading_deg": "left"}, r"annotations\[0\] \(id 1\)\.heading_deg: expected numbers"),
 ])
 def test_validation_names_file_and_field(tmp_path, over, field):
     root = _real(tmp_path, **over)
@@ -92,6 +94,8 @@ def test_bbox_bicycle_and_camera_rotation_are_read(tmp_path):
     np.testing.assert_array_equal(s.R, np.eye(3))
     np.testing.assert_allclose(s.bbox_bicycle, [3, 4, 20, 25])
     assert parse_coco(_doc(), "x.json").samples[0].bbox_bicycle is None
+    assert parse_coco(_doc(), "x.json").samples[0].heading_deg is None
+    assert parse_coco(_doc(heading_deg=-135), "x.json").samples[0].heading_deg == -135.0
     doc["images"][0]["camera"]["R"] = (2 * R).tolist()
     with pytest.raises(Bike8dError, match=r"x\.json: images\[0\] \(id 7\)\.camera\.R: not a rotation"):
         parse_coco(doc, "x.json")

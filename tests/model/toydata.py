@@ -17,7 +17,7 @@ from PIL import Image, ImageDraw
 from bike8d.geometry.camera import Camera, project
 from bike8d.kinematics.articulation import repose
 from bike8d.kinematics.keypoints import NAMES, NUM_KEYPOINTS, SKELETON, VIS_OUTSIDE, VIS_VISIBLE
-from bike8d.kinematics.pose import pose_to_dict, sample_uniform
+from bike8d.kinematics.pose import THETA_Y, pose_to_dict, sample_uniform
 
 # A plain bicycle, body frame (x forward, y down, z left), metres.
 BASE_KEYPOINTS = np.array(
@@ -159,6 +159,7 @@ def make_real_set(root, n: int = 8, seed: int = 1) -> str:
         images.append({"id": i + 1, "file_name": name, "width": W, "height": H})
         a = _annotation(i + 1, i + 1, uv, (W, H), alpha)
         a["split"] = "train" if len(images) <= 0.75 * n else "val"
+        a["heading_deg"] = float(pose[THETA_Y])  # the frame's heading, as a labeller reads it (R = I)
         anns.append(a)
         i += 1
     with open(os.path.join(root, "annotations.json"), "w") as f:
