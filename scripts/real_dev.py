@@ -3,6 +3,8 @@
 
     python scripts/real_dev.py [--out ~/.cache/bike8d/real_dev] [--images DIR ...] [--merge LABELS.json ...]
         [--merge-second SECOND.json ...]
+    python scripts/real_dev.py --from DEV --out SUBSET [--only PREFIX ...] [--drop PREFIX ...]
+        [--split-as train|val]
 
 `benchmarks/real_dev/labels.json` is the source of truth: per photo its source (repository, path, commit,
 licence, author), the scale it was stored at, and per bicycle the boxes, view, coarse heading and the
@@ -20,6 +22,11 @@ labeller's photos (same layout as labels.json, without sha256) to labels.json, r
 same file name and recording each photo's sha256 from its image file; `--merge-second FILE...` adds a
 second labeller's independent points, view and heading to bicycles already labelled (their `second`;
 benchmarks/label_agreement.py compares the two).
+
+`--from DEV` builds no set: it writes a part of a built one (the photos whose file names start with a
+prefix of `--only`, and with none of `--drop`; `--split-as` relabels every annotation's split) to `--out`,
+its photos linked beside it: the tuning photos, or a training set without them
+(benchmarks/real_dev/README.md, "Parts").
 """
 
 from __future__ import annotations
@@ -197,6 +204,37 @@ def coco(photos: list[dict], present: set[str]) -> dict:
     }
 
 
+def subset(src: Path, out: Path, only: list[str], drop: list[str], split_as: str | None) -> dict:
+    """The photos of the built dev set `src` whose file names start with a prefix of `only` (any, when
+    empty) and with none of `drop`, written to `out` as a dataset folder (annotations.json, the photos
+    hard-linked or copied); `split_as` ("train", "val") replaces every annotation's split. -> the document."""
+    path = src / ANNOTATIONS
+    if not path.is_file():
+        sys.exit(f"--from {src}: no {ANNOTATIONS} (build the dev set first: scripts/real_dev.py --out {src})")
+    if out.resolve() == src.resolve():
+        sys.exit(f"--out {out}: the same folder as --from; a part needs a folder of its own")
+    doc = json.loads(path.read_text())
+    keep = [im for im in doc["images"] if (not only or im["file_name"].startswith(tuple(only)))
+            and not im["file_name"].startswith(tuple(drop))]
+    if not keep:
+        sys.exit(f"{path}: no photo starts with {only or 'anything'} without {drop}")
+    ids = {im["id"] for im in keep}
+    anns = [a if split_as is None else {**a, "split": split_as}
+            for a in doc["annotations"] if a["image_id"] in ids]
+    out.mkdir(parents=True, exist_ok=True)
+    for im in keep:
+        dest = out / im["file_name"]
+        if not dest.is_file() or sha256(dest) != sha256(src / im["file_name"]):
+            dest.unlink(missing_ok=True)
+            try:
+                os.link(src / im["file_name"], dest)
+            except OSError:  # another file system
+                shutil.copyfile(src / im["file_name"], dest)
+    part = {**doc, "images": keep, "annotations": anns}
+    write_json_atomic(out / ANNOTATIONS, part)
+    return part
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", default=os.path.expanduser("~/.cache/bike8d/real_dev"))
@@ -218,7 +256,22 @@ def main() -> None:
         help="add these independent second labellings of labelled bicycles to labels.json first",
     )
     ap.add_argument("--no-fetch", action="store_true", help="never download")
+    ap.add_argument("--from", dest="source", type=Path, metavar="DEV",
+                    help="write a part of this built dev set to --out instead of building one")
+    ap.add_argument("--only", nargs="+", default=[], metavar="PREFIX",
+                    help="with --from: only the photos whose file names start with one of these")
+    ap.add_argument("--drop", nargs="+", default=[], metavar="PREFIX",
+                    help="with --from: leave out the photos whose file names start with one of these")
+    ap.add_argument("--split-as", choices=("train", "val"), help="with --from: every annotation's split")
     args = ap.parse_args()
+    if args.source is not None:
+        part = subset(args.source, Path(args.out), args.only, args.drop, args.split_as)
+        splits = {s: sum(a.get("split") == s for a in part["annotations"]) for s in ("train", "val")}
+        print(f"{args.out}: {len(part['images'])} photos, {len(part['annotations'])} bicycles "
+              f"(train {splits['train']}, val {splits['val']}) from {args.source}")
+        return
+    if args.only or args.drop or args.split_as:
+        sys.exit("--only, --drop and --split-as choose a part of a built set: pass it as --from DEV")
     dirs = [Path(d) for d in args.images]
     if args.merge:
         merge(args.merge, dirs)

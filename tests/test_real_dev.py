@@ -309,3 +309,38 @@ def test_stored_gives_back_the_labelled_bytes_of_each_storing():
     assert mod.stored(raw, {"scale": 1.0, "width": w, "height": h, "sha256": sha(raw)}) == raw
     assert mod.stored(raw, {**half, "sha256": sha(once)}) == once
     assert mod.stored(raw, {**half, "sha256": sha(twice)}) == twice
+
+
+def test_a_part_of_the_built_set_keeps_its_photos_and_labels(tmp_path):
+    """--from DEV --only/--drop/--split-as: exactly the photos of the prefixes, their labels unchanged but
+    the split, the photos' bytes beside them; the two halves of a prefix split make up the whole; bad
+    choices are refused with the file or option named."""
+    dev = tmp_path / "dev"
+    script = [sys.executable, str(ROOT / "scripts" / "real_dev.py")]
+    assert subprocess.run([*script, "--out", str(dev), "--no-fetch"], capture_output=True).returncode == 0
+    whole = json.loads((dev / "annotations.json").read_text())
+    r = subprocess.run([*script, "--from", str(dev), "--out", str(tmp_path / "a"), "--only", "a_",
+                        "--split-as", "train"], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    part = json.loads((tmp_path / "a" / "annotations.json").read_text())
+    names = {im["file_name"] for im in part["images"]}
+    assert names == {p["file_name"] for p in LABELS if p["committed"] and p["file_name"].startswith("a_")}
+    n = len(part["annotations"])
+    assert f"{len(names)} photos, {n} bicycles (train {n}, val 0)" in r.stdout
+    by_id = {a["id"]: a for a in whole["annotations"]}
+    for a in part["annotations"]:
+        assert a["split"] == "train" and {**by_id[a["id"]], "split": "train"} == a
+    for n in names:
+        assert (tmp_path / "a" / n).read_bytes() == (dev / n).read_bytes()
+    rest = load_script("scripts/real_dev.py").subset(dev, tmp_path / "rest", [], ["a_"], None)
+    assert {im["file_name"] for im in rest["images"]} | names == {im["file_name"] for im in whole["images"]}
+    assert sorted(a["id"] for a in rest["annotations"] + part["annotations"]) == \
+        sorted(a["id"] for a in whole["annotations"])
+    assert load_dataset(str(tmp_path / "rest")).samples  # a dataset bike8d reads
+    z = str(tmp_path / "z")
+    for args, said in ((["--from", str(dev), "--out", z, "--only", "zz_"], "no photo starts"),
+                       (["--from", str(tmp_path / "none"), "--out", z], "no annotations.json"),
+                       (["--from", str(dev), "--out", str(dev)], "the same folder"),
+                       (["--out", z, "--only", "a_"], "pass it as --from")):
+        r = subprocess.run([*script, *args], capture_output=True, text=True)
+        assert r.returncode != 0 and said in r.stderr, (args, r.stderr)
