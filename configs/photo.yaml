@@ -49,6 +49,8 @@ loss:                        # the paper's weights
   beta_near: 0.1             # which point of a pair is nearer the camera (not in the paper)
   beta_reproj: 0.0           # real batches: the pose's projection at the labels (docs/results.md, off)
   reproj_align: false        # ... after its best 2D shift and scale (1.0 + true: heading better, renders' yaw worse)
+  beta_heading: 0.0          # real batches: theta_y against the labelled heading (docs/results.md, off: 1.0 best
+                             # on renders, behind on small cyclists in photos)
   disabled: []
 train:
   epochs: 4                  # fine-tuning passes over the 7,500-frame training split (shipped: 2)
