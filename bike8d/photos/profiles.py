@@ -4,11 +4,13 @@ profile overrides, and the field of view it gives photos that come with no camer
 - "model": the checkpoint's own model.fit_* and, for a photo without intrinsics, EXIF or --fov, the SPEC
   camera scaled to the photo (SPEC §1) -- what every earlier release did.
 - "photo": the network's rotation and articulation kept (prior sigmas of 0.5°), the translation fitted to
-  Dec_2DK's keypoints from a depth re-read from their spread (model.fit_depth keypoints), through the
-  photo's own square-pixel intrinsics (model.fit_camera photo), the SPEC camera's horizontal field of view
-  where the photo has none. Chosen on the real dev set's tuning photos and measured once on its held-out
-  part (docs/results.md, "The photo fit"); worse on renders, where the fit's rotation and the network's
-  depth are the better ones, so `bike8d evaluate` keeps the checkpoint's.
+  Dec_2DK's keypoints from a depth re-read from their spread (model.fit_depth keypoints), its lateral
+  place free to 0.15 m of the network's (on photos the forward's t_x, t_y are the weaker ones), through
+  the photo's own square-pixel intrinsics (model.fit_camera photo), the SPEC camera's horizontal field of
+  view where the photo has none. Chosen on the real dev set's tuning photos and measured once on its
+  held-out part (docs/results.md, "The photo fit" and "The photo fit's lateral prior"); worse on renders,
+  where the fit's rotation and the network's depth are the better ones, so `bike8d evaluate` keeps the
+  checkpoint's.
 - "auto" (`predict`'s and `serve`'s default): "photo" for a fixed-camera model, "model" for a camera-aware
   one, whose photos come with their own calibrated camera and on which "photo" was never measured
   (`resolve_profile`; docs/results.md, "The photo fit as predict's default").
@@ -36,7 +38,7 @@ PROFILES = {
     "model": FitProfile(),
     "photo": FitProfile(
         overrides={"fit_camera": "photo", "fit_depth": "keypoints",
-                   "fit_pose_prior": [30.0, 0.5, 0.5, 0.5, 0.5, 0.05, 0.04, 0.5]},
+                   "fit_pose_prior": [30.0, 0.5, 0.5, 0.5, 0.5, 0.15, 0.15, 0.5]},
         fov=SPEC_FOV_DEG,
     ),
 }

@@ -4,10 +4,13 @@ import json
 
 import numpy as np
 import pytest
+import torch
 
 from bike8d.cli import PROFILE_CHOICES, build_parser, main
 from bike8d.errors import Bike8dError
 from bike8d.geometry.camera import DEFAULT_K
+from bike8d.kinematics.fit import refine_pose
+from bike8d.kinematics.pose import T_X, T_Y
 from bike8d.model.config import NetworkConfig
 from bike8d.photos.images import fov_intrinsics
 from bike8d.photos.profiles import (
@@ -19,6 +22,7 @@ from bike8d.photos.profiles import (
     resolve_profile,
     with_profile,
 )
+from tests.kinematics.test_fit import _scene
 from tests.photos.test_cameras import aware_model, fixed_model  # noqa: F401 (fixtures)
 from tests.photos.test_run import photo
 
@@ -97,3 +101,25 @@ def test_predict_with_the_photo_profile(tmp_path, fixed_model):  # noqa: F811
     np.testing.assert_allclose(np.asarray(m["camera"]["K"])[[0, 1], [0, 1]], [312.5, 156.25])
     a, b = runs["model"]["pred"]["pose8d"], runs["photo"]["pred"]["pose8d"]
     assert a["t_z"] != pytest.approx(b["t_z"], abs=1e-3)  # the photo fit gives another answer
+
+
+def test_the_photo_profiles_lateral_prior_lets_the_keypoints_place_the_bicycle():
+    """A pose the network put 0.3 m to the side and 0.2 m up, its rotation right, keypoints as unsure as a
+    photo's heatmaps make them (sigma 0.1 crop units: fit_sigma 0.03 scaled by spreads of 0.1-0.3 against
+    fit_sigma_spread 0.08): with the photo profile's priors the fit (kinematics.refine_pose) puts it back
+    within 2 cm; with the renders' lateral sigmas it had before (0.05 / 0.04 m) it stays 5 cm or more off."""
+    sc = _scene(24, seed=11)
+    start = sc["pose"].clone()
+    start[:, T_X] += 0.3
+    start[:, T_Y] -= 0.2
+    photo_sig = with_profile(NetworkConfig(), fit_profile("photo")).fit_pose_prior
+    assert photo_sig[5:7] == [0.15, 0.15]
+
+    def lateral_error(sig):
+        out = refine_pose(sc["kc"], start, sc["kp"], sc["K"], sc["C"], sc["box"],
+                          torch.tensor(sig, dtype=torch.float64), sigma=0.1)
+        return (out[:, [T_X, T_Y]] - sc["pose"][:, [T_X, T_Y]]).norm(dim=1).median()
+
+    before = float(np.hypot(0.3, 0.2))
+    now, narrow = lateral_error(photo_sig), lateral_error(photo_sig[:5] + [0.05, 0.04] + photo_sig[7:])
+    assert now < 0.02 < 0.05 < narrow < before
