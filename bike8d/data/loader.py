@@ -40,6 +40,7 @@ from bike8d.geometry.crop import (
     warp_crop,
 )
 from bike8d.kinematics.keypoints import FLIP_PERMUTATION, NUM_KEYPOINTS
+from bike8d.kinematics.pose import wrap_deg
 
 # OpenCV's own pthreads pool, left at its default (all cores), keeps spinning between calls and slowed the
 # torch training step ~50x (45 ms -> 2-5 s) on this 2-core machine. Data parallelism comes from DataLoader
@@ -437,7 +438,7 @@ def heading_target(heading_deg: float | None, flip: bool) -> tuple[torch.Tensor,
     if heading_deg is None:
         return torch.tensor(0.0), torch.tensor(0.0)
     h = 180.0 - heading_deg if flip else heading_deg
-    return torch.tensor((h + 180.0) % 360.0 - 180.0), torch.tensor(1.0)
+    return torch.tensor(wrap_deg(h)), torch.tensor(1.0)
 
 
 def load_split(root: str, split: str | None, *, synthetic: bool):
