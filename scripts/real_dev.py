@@ -115,7 +115,8 @@ def stored(data: bytes, p: dict) -> bytes:
     Labelled copies were stored three ways: the source file itself (most JPEGs at scale 1), the source
     decoded, EXIF-rotated, resized by the recorded scale and saved as JPEG q90, or that saved once more.
     The one whose sha256 is the label's is returned; when none is (another JPEG encoder), the q90 copy,
-    which has the labelled photo's pixel grid."""
+    which has the labelled photo's pixel grid. A photo not yet labelled (no sha256: LABELLING.md) is
+    stored as its source file when that is a JPEG at scale 1, else as the q90 copy."""
     from PIL import Image, ImageOps
 
     def q90(raw: bytes) -> bytes:
@@ -126,6 +127,8 @@ def stored(data: bytes, p: dict) -> bytes:
         im.save(buf, format="JPEG", quality=90)
         return buf.getvalue()
 
+    if "sha256" not in p:
+        return data if p.get("scale", 1.0) == 1.0 and data[:3] == b"\xff\xd8\xff" else q90(data)
     once = q90(data)
     for candidate in (data, once, q90(once)):
         if hashlib.sha256(candidate).hexdigest() == p["sha256"]:

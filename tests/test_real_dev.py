@@ -309,6 +309,13 @@ def test_stored_gives_back_the_labelled_bytes_of_each_storing():
     assert mod.stored(raw, {"scale": 1.0, "width": w, "height": h, "sha256": sha(raw)}) == raw
     assert mod.stored(raw, {**half, "sha256": sha(once)}) == once
     assert mod.stored(raw, {**half, "sha256": sha(twice)}) == twice
+    # a photo being labelled (no sha256 yet): a JPEG at scale 1 is kept as it is, anything else saved once
+    assert mod.stored(raw, {"scale": 1.0}) == raw
+    assert mod.stored(raw, half) == once
+    png = io.BytesIO()
+    Image.open(io.BytesIO(raw)).save(png, format="PNG")
+    from_png = mod.stored(png.getvalue(), {"scale": 1.0})
+    assert from_png[:3] == b"\xff\xd8\xff" and Image.open(io.BytesIO(from_png)).size == (w, h)
 
 
 def test_a_part_of_the_built_set_keeps_its_photos_and_labels(tmp_path):
