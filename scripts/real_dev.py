@@ -38,6 +38,7 @@ import json
 import os
 import shutil
 import sys
+import urllib.parse
 import urllib.request
 from pathlib import Path
 
@@ -70,6 +71,10 @@ def merge(parts: list[Path], dirs: list[Path]) -> None:
             if f is None:
                 sys.exit(f"{part}: {p['file_name']}: no such image in {ROOT / 'images'} or {dirs}")
             p["sha256"] = sha256(f)
+            for i, b in enumerate(p["bicycles"]):  # SPEC §3's order, whatever order the labeller wrote
+                if set(b["keypoints"]) != set(NAMES):
+                    sys.exit(f"{part}: {p['file_name']} bicycle {i}: keypoints must name {list(NAMES)}")
+                b["keypoints"] = {n: b["keypoints"][n] for n in NAMES}
             new.append(p)
     names = {p["file_name"] for p in new}
     photos = [p for p in photos if p["file_name"] not in names] + new
@@ -136,12 +141,16 @@ def stored(data: bytes, p: dict) -> bytes:
     return once
 
 
+def raw_url(p: dict) -> str:
+    """The photo's source file at its pinned commit, its path quoted (some hold spaces)."""
+    s = p["source"]
+    return f"https://raw.githubusercontent.com/{s['repo']}/{s['commit']}/{urllib.parse.quote(s['path'])}"
+
+
 def fetch(p: dict, dest: Path) -> bool:
     """The photo from its source URL, stored the way it was labelled (`stored`). False when offline."""
-    s = p["source"]
-    url = f"https://raw.githubusercontent.com/{s['repo']}/{s['commit']}/{s['path']}"
     try:
-        data = urllib.request.urlopen(url, timeout=30).read()
+        data = urllib.request.urlopen(raw_url(p), timeout=30).read()
     except OSError:
         return False
     write_bytes_atomic(dest, stored(data, p))

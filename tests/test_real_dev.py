@@ -318,6 +318,21 @@ def test_stored_gives_back_the_labelled_bytes_of_each_storing():
     assert from_png[:3] == b"\xff\xd8\xff" and Image.open(io.BytesIO(from_png)).size == (w, h)
 
 
+def test_source_urls_are_quoted():
+    """Every labelled photo's raw URL is one urllib accepts (a path with a space once broke the build)."""
+    import urllib.parse
+
+    mod = load_script("scripts/real_dev.py")
+    photos = json.loads((ROOT / "benchmarks" / "real_dev" / "labels.json").read_text())
+    spaced = [p for p in photos if " " in p["source"]["path"]]
+    assert spaced  # the case that broke it is still in the set
+    for p in photos:
+        url, src = mod.raw_url(p), p["source"]
+        head = f"https://raw.githubusercontent.com/{src['repo']}/{src['commit']}/"
+        assert url.startswith(head) and " " not in url, p["file_name"]
+        assert urllib.parse.unquote(url[len(head):]) == src["path"], p["file_name"]
+
+
 def test_a_part_of_the_built_set_keeps_its_photos_and_labels(tmp_path):
     """--from DEV --only/--drop/--split-as: exactly the photos of the prefixes, their labels unchanged but
     the split, the photos' bytes beside them; the two halves of a prefix split make up the whole; bad
