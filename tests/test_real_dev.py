@@ -286,6 +286,34 @@ def test_merge_second_adds_labellings_and_refuses_bad_ones(tmp_path, monkeypatch
         mod.merge_second([part])
 
 
+def test_merge_puts_keypoints_in_spec_order_and_refuses_missing_names(tmp_path, monkeypatch):
+    """A labeller's file may list the keypoints in any order; labels.json keeps SPEC §3's."""
+    mod = load_script("scripts/real_dev.py")
+    labels = tmp_path / "labels.json"
+    labels.write_text("[]")
+    monkeypatch.setattr(mod, "LABELS", labels)
+    images = tmp_path / "images"
+    images.mkdir()
+    dog = ROOT / "benchmarks" / "real_dev" / "images" / "b_darknet_dog.jpg"
+    (images / "n_new.jpg").write_bytes(dog.read_bytes())
+    photo = json.loads(json.dumps(next(p for p in LABELS if p["file_name"] == "b_darknet_dog.jpg")))
+    photo["file_name"] = "n_new.jpg"
+    del photo["sha256"]
+    kp = photo["bicycles"][0]["keypoints"]
+    photo["bicycles"][0]["keypoints"] = {n: kp[n] for n in reversed(NAMES)}
+    part = tmp_path / "part.json"
+    part.write_text(json.dumps([photo]))
+    mod.merge([part], [images])
+    merged = json.loads(labels.read_text())[0]
+    got = merged["bicycles"][0]["keypoints"]
+    assert list(got) == list(NAMES) and got == kp
+    assert len(merged["sha256"]) == 64
+    del photo["bicycles"][0]["keypoints"]["seat"]
+    part.write_text(json.dumps([photo]))
+    with pytest.raises(SystemExit, match="keypoints must name"):
+        mod.merge([part], [images])
+
+
 def test_stored_gives_back_the_labelled_bytes_of_each_storing():
     """A source file's bytes become the labelled copy whichever way it was stored: the file itself, one
     JPEG q90 save at the recorded scale, or that saved again; another encoder's bytes fall back to the
