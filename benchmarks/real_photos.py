@@ -304,9 +304,9 @@ def main() -> None:
     ap.add_argument("--fov", type=float, default=None,
                     help="horizontal field of view (deg) of photos without EXIF (default: SPEC camera's)")
     ap.add_argument("--segmenter", default=None, help="grey the background with this IS-Net ONNX first")
-    ap.add_argument("--rider-pose", default=None, metavar="MODEL.onnx|auto",
-                    help="which way each rider faces from this body-pose ONNX, or auto: the one "
-                         "get_detector.py --rider-pose built (as `predict --rider-pose`)")
+    ap.add_argument("--rider-pose", default="built", metavar="MODEL.onnx|built|auto|none",
+                    help="which way each rider faces, as `predict --rider-pose` (default built: the one "
+                         "get_detector.py --rider-pose built, where it did; none: without)")
     ap.add_argument("--masks", default=None,
                     help="folder caching the segmenter's masks (one .npy a photo, keyed by model and photo)")
     ap.add_argument("--split", default="val", choices=["val", "train", "all"],

@@ -238,10 +238,11 @@ def build_parser() -> argparse.ArgumentParser:
                    help="camera JSON: {K, C, R} or {K, height, pitch, roll} (K optional; docs/predict.md)")
     s.add_argument("--segmenter", default=None, metavar="MODEL.onnx",
                    help="grey the background first with this IS-Net ONNX (scripts/get_segmenter.py; AGPL)")
-    s.add_argument("--rider-pose", default=None, metavar="MODEL.onnx",
-                   help="a body-pose model (MoveNet: scripts/get_detector.py --rider-pose; auto: the one it "
-                   "built) that tells which way each rider faces, turning front-for-rear readings round "
-                   "(docs/predict.md)")
+    s.add_argument("--rider-pose", default="built", metavar="MODEL.onnx|built|auto|none",
+                   help="a body-pose model (MoveNet: scripts/get_detector.py --rider-pose) that tells which "
+                   "way each rider faces, turning front-for-rear readings round (docs/predict.md); built "
+                   "(default): the one get_detector.py built, if it did; auto: that one, which must be "
+                   "there; none: no rider model")
     s.add_argument("--box-kind", choices=["bicycle", "cyclist"], default="cyclist",
                    help="what the boxes cover: the bicycle alone, or bicycle and rider (the default model's "
                    "training boxes; a detector's bicycles are merged with the person riding them)")
@@ -283,8 +284,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--fit-profile", choices=PROFILE_CHOICES, default="auto",  # photos.profiles
                    help="the test-time fit of `bike8d predict --fit-profile` for every photo served "
                    "(default auto, as predict's)")
-    s.add_argument("--rider-pose", default=None, metavar="MODEL.onnx",
-                   help="which way each rider faces, as `bike8d predict --rider-pose` (auto: the built one)")
+    s.add_argument("--rider-pose", default="built", metavar="MODEL.onnx|built|auto|none",
+                   help="which way each rider faces, as `bike8d predict --rider-pose` (default: built)")
     s.set_defaults(fn=_serve)
 
     s = sub.add_parser("train", help="train the 8D network")

@@ -11,9 +11,11 @@ cyclist faces the way the bicycle rides.
 MIT; `python scripts/get_detector.py --rider-pose` converts it to ONNX) on a square crop around the
 rider and returns, per box, +1 (riding towards the camera), -1 (away) or 0 (no cue: no rider found, or
 shoulders too close together to say, as in a side view). `Predictor.predict(..., towards=)` turns the
-readings that disagree round (model.network.Bike8dNet.turned). An option, not the default: on the held-out
-photos it told front from rear better with the bicycle box and worse with the cyclist box, where a small
-rider's crop misled it (docs/results.md, "The rider's body").
+readings that disagree round (model.network.Bike8dNet.turned). It is used wherever its model is built
+(`--rider-pose built`, predict's default; `none` turns it off): on 38 freshly labelled bicycles it told
+front from rear for 11 of 14 against 8 and 9 without it, under a rule written before they existed
+(docs/results.md, "The rider's body by default"). On the first 27 held-out bicycles a small rider's crop
+misled it once with the cyclist box (docs/results.md, "The rider's body").
 
 The rule (`facing`) was set on the real dev set's training part, 54 bicycles: for every front, rear and
 three-quarter view with a rider (27) the shoulders' order told the way right, with either box kind.
@@ -105,9 +107,17 @@ class RiderPose:
         return np.array([facing(self.body(rgb, rider_box(b, k))) for b, k in zip(boxes, kinds)], int)
 
 
+BUILT, NONE = "built", "none"  # --rider-pose: the built model where there is one (the default); no model
+
+
 def rider_pose_path(given: str | None) -> str | None:
-    """The model of `--rider-pose`: None (no rider model), a path as it is, or "auto": the one
-    scripts/get_detector.py --rider-pose built (`default_rider_pose`), which must then be there."""
+    """The model of `--rider-pose`: None or "none" (no rider model), a path as it is, "built" (predict's
+    default): the one scripts/get_detector.py --rider-pose built (`default_rider_pose`) if it is there,
+    else none; or "auto": that one, which must then be there."""
+    if given is None or given == NONE:
+        return None
+    if given == BUILT:
+        return default_rider_pose()
     if given != "auto":
         return given
     path = default_rider_pose()
@@ -118,7 +128,7 @@ def rider_pose_path(given: str | None) -> str | None:
 
 
 def load_rider_pose(given: str | None) -> RiderPose | None:
-    """The RiderPose of `--rider-pose` (None, a path, or "auto": rider_pose_path), or None without one."""
+    """The RiderPose of `--rider-pose` (rider_pose_path's values), or None without one."""
     path = rider_pose_path(given)
     return None if path is None else RiderPose(path)
 

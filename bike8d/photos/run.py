@@ -18,9 +18,10 @@ or the SPEC default (camera_for); C and R from
 --camera FILE (images.read_camera_file, which may give K too), else from the image's own `camera` when
 --detections names a COCO dataset whose images carry one (all of K, C, R), else the SPEC's. The
 predictions are in that camera's world frame, with `pose_camera` in its axes.
-Rider model: --rider-pose MODEL.onnx, or "auto" for the one scripts/get_detector.py --rider-pose built
-(photos.rider.rider_pose_path); none by default. It tells which way each rider faces (photos.rider),
-and readings that disagree are turned round before the fit.
+Rider model: --rider-pose MODEL.onnx, "built" (the default: the one scripts/get_detector.py --rider-pose
+built, where it did), "auto" (that one, which must be there) or "none" (photos.rider.rider_pose_path).
+It tells which way each rider faces (photos.rider), and readings that disagree are turned round before
+the fit.
 """
 
 from __future__ import annotations
@@ -68,7 +69,7 @@ class PredictOptions:
     flip: bool | None = None  # --flip: the flip test (the network reads the photo mirrored too)
     fit_camera: str | None = None  # --fit-camera: network or photo (model.fit_camera; None: the model's)
     fit_profile: str = AUTO  # --fit-profile: photos.profiles, resolved (--fit-camera / --flip still win)
-    rider_pose: str | None = None  # --rider-pose: a body-pose ONNX, or "auto": the one get_detector.py built
+    rider_pose: str | None = "built"  # --rider-pose: a body-pose ONNX, built, auto or none (photos.rider)
 
 
 def relative_names(paths: list[str], images: list[str]) -> dict[str, str]:

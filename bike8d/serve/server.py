@@ -44,7 +44,7 @@ def _import_uvicorn():
 
 def build(model: str | None = None, data: str | None = None, detector: str | None = None,
           detector_layout: str = "auto", min_score: float = 0.3, fit_profile: str = AUTO,
-          detector_tiles: bool = False, keypoint_model: str | None = None, rider_pose: str | None = None):
+          detector_tiles: bool = False, keypoint_model: str | None = None, rider_pose: str | None = "built"):
     """The app with the model loaded (once): a checkpoint or run folder, else the shipped model; the
     detector given, else the one scripts/get_detector.py built (photos.detector.default_detector)."""
     _import_uvicorn()

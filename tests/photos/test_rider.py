@@ -147,8 +147,28 @@ def test_predict_with_a_rider_model_records_the_cue(tmp_path, fixed_model, capsy
         run = json.loads((tmp_path / name / "run.json").read_text())
         [pred] = json.loads((tmp_path / name / "predictions.json").read_text())
         assert run["rider_pose"] == str(rider) and pred["rider_facing"] == (1 if name == "towards" else -1)
-    assert main([*argv, "--out", str(tmp_path / "none")]) == 0
+    assert main([*argv, "--out", str(tmp_path / "none")]) == 0  # the default, "built": none is built here
     [plain] = json.loads((tmp_path / "none" / "predictions.json").read_text())
     assert "rider_facing" not in plain and "turned" not in plain
+    assert json.loads((tmp_path / "none" / "run.json").read_text())["rider_pose"] is None
     assert main([*argv, "--out", str(tmp_path / "auto"), "--rider-pose", "auto"]) == 2
     assert "no rider model built" in capsys.readouterr().err
+
+
+def test_the_built_rider_model_is_used_by_default_and_none_turns_it_off(tmp_path, fixed_model,  # noqa: F811
+                                                                         monkeypatch):
+    """predict's default `--rider-pose built` takes the model get_detector.py built where it is there;
+    `--rider-pose none` reads without it."""
+    photo(tmp_path / "a.jpg", (200, 100))
+    built = movenet_like(tmp_path / "movenet-thunder.onnx", body(0.4, 0.6))  # riding away
+    monkeypatch.setattr("bike8d.photos.rider.DEFAULT_RIDER_POSE", str(built))
+    argv = ["predict", str(tmp_path / "a.jpg"), "--box", "10,10,100,80", "--model", str(fixed_model),
+            "--no-vis"]
+    assert main([*argv, "--out", str(tmp_path / "default")]) == 0
+    [pred] = json.loads((tmp_path / "default" / "predictions.json").read_text())
+    assert pred["rider_facing"] == -1
+    assert json.loads((tmp_path / "default" / "run.json").read_text())["rider_pose"] == str(built)
+    assert main([*argv, "--out", str(tmp_path / "off"), "--rider-pose", "none"]) == 0
+    [off] = json.loads((tmp_path / "off" / "predictions.json").read_text())
+    assert "rider_facing" not in off
+    assert json.loads((tmp_path / "off" / "run.json").read_text())["rider_pose"] is None
