@@ -2,7 +2,8 @@
 
     python scripts/real_dev.py --out DEV            # the dev set as a SPEC §5 folder
     python benchmarks/real_photos.py --data DEV [--model CKPT_OR_RUN] [--fov DEG] [--segmenter ONNX]
-        [--masks DIR] [--split val|train|all] [--detector ONNX [--min-score 0.3]] --out OUT
+        [--masks DIR] [--split val|train|all] [--detector ONNX [--min-score 0.3]]
+        [--rider-pose MODEL.onnx|built|auto|none] --out OUT
     python benchmarks/real_photos.py --compare OUT_A OUT_B     # is A better than B? (paired bootstrap)
 
 Scored on the dev set's held-out part (`split` "val" in labels.json) unless --split says otherwise: the
