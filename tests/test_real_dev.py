@@ -351,10 +351,8 @@ def test_source_urls_are_quoted():
     import urllib.parse
 
     mod = load_script("scripts/real_dev.py")
-    photos = json.loads((ROOT / "benchmarks" / "real_dev" / "labels.json").read_text())
-    spaced = [p for p in photos if " " in p["source"]["path"]]
-    assert spaced  # the case that broke it is still in the set
-    for p in photos:
+    assert any(" " in p["source"]["path"] for p in LABELS)  # the case that broke it is still in the set
+    for p in LABELS:
         url, src = mod.raw_url(p), p["source"]
         head = f"https://raw.githubusercontent.com/{src['repo']}/{src['commit']}/"
         assert url.startswith(head) and " " not in url, p["file_name"]
