@@ -310,7 +310,8 @@ def _scalars(metrics: dict, prefix: str = "val") -> dict[str, float]:
     return out
 
 
-ENCODER_KEYS = ("encoder", "encoder_t", "isnet_model", "sam_checkpoint", "sam_image_size", "share_encoder")
+ENCODER_KEYS = ("encoder", "encoder_t", "isnet_model", "minisam_weights", "sam_checkpoint", "sam_image_size",
+                "share_encoder")
 # the fields train.init lets differ between the checkpoint and the network (init_weights), with CAMERA_KEY
 CAMERA_KEY = "camera_aware"
 RETOLD = ("dec_t.2.weight", "dec_t.2.bias")  # Dec_T's output layer: its numbers mean another thing when
@@ -484,7 +485,8 @@ def train(cfg: Config, data: str, out: str, real: str | None = None, resume: boo
         if frozen is None:
             raise Bike8dError(f"train.frozen_samples: model.encoder {mc.encoder!r} has no frozen part")
         tc = to_dict(cfg.train)
-        key = {"model": {k: getattr(mc, k) for k in ("crop_size", "image_size", "isnet_model")},
+        encoded = ("crop_size", "image_size", "isnet_model", "minisam_weights")
+        key = {"model": {k: getattr(mc, k) for k in encoded},
                "train": {k: tc[k] for k in ITEM_KEYS}}
         train_ds = EncodedSamples(train_ds, frozen, cfg.train.frozen_samples, cfg.train.seed,
                                   out_dir / "encoded" / "train", "encoding renders",

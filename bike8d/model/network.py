@@ -176,10 +176,14 @@ class Bike8dNet(nn.Module):
     def frozen_prefixes(self) -> tuple[str, ...]:
         """State-dict prefixes of frozen encoders (not saved in checkpoints)."""
         out = []
-        if self.encoder_k.frozen:
-            out.append("encoder_k.")
-        if self.encoder_t is not None and self.encoder_t.frozen:
-            out.append("encoder_t.")
+        for name, enc in (("encoder_k", self.encoder_k), ("encoder_t", self.encoder_t)):
+            part = None if enc is None else enc.frozen_part
+            if part is None:
+                continue
+            if part is enc:
+                out.append(f"{name}.")
+            else:  # a trained encoder with a frozen one inside (conv+isnet, conv+minisam)
+                out += [f"{name}.{n}." for n, m in enc.named_children() if m is part]
         return tuple(out)
 
     def real_parameters(self) -> list[nn.Parameter]:

@@ -15,7 +15,7 @@ from torch import nn
 
 from bike8d.errors import Bike8dError
 from bike8d.model.checkpoint import read_checkpoint
-from bike8d.model.encoders import ConvIsNetEncoder, IsNetEncoder
+from bike8d.model.encoders import ConvFrozenEncoder, IsNetEncoder
 from bike8d.model.network import build_network
 from bike8d.train import EncodedSamples, load_config, train
 from tests.model.toydata import TINY_MODEL
@@ -185,7 +185,7 @@ def test_conv_isnet_starts_as_the_conv_network_and_trains_over_encoded_maps(
     cfg = _config(toy_isnet, tmp_path, init=str(tmp_path / "conv" / "last.safetensors"), max_steps=2)
     cfg.model.encoder = "conv+isnet"
     net = build_network(cfg.model, ref.kappa_mu)
-    assert isinstance(net.encoder_k, ConvIsNetEncoder) and net.encoder_k.feature_channels == [12, 24, 28]
+    assert isinstance(net.encoder_k, ConvFrozenEncoder) and net.encoder_k.feature_channels == [12, 24, 28]
     init_weights(net, cfg.model, str(tmp_path / "conv" / "last.safetensors"))
     net.eval()
     g = torch.Generator().manual_seed(0)
@@ -193,7 +193,7 @@ def test_conv_isnet_starts_as_the_conv_network_and_trains_over_encoded_maps(
     box = torch.rand(3, 4, generator=g) * 0.2
     with torch.no_grad():
         a, b = ref(crop, image, box), net(crop, image, box)
-        cached = net(crop, image, box, feats_k=net.encoder_k.isnet.features(crop))
+        cached = net(crop, image, box, feats_k=net.encoder_k.frozen_encoder.features(crop))
     for k in ("pose", "kp2d", "keypoints_3d"):
         torch.testing.assert_close(b[k], a[k], atol=1e-5, rtol=0)
         torch.testing.assert_close(cached[k], b[k], atol=1e-5, rtol=0)
