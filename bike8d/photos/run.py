@@ -62,7 +62,7 @@ class PredictOptions:
     K: np.ndarray | None = None
     fov: float | None = None
     camera: dict | None = None  # --camera FILE: {"K": (3, 3) or None, "C": (3,), "R": (3, 3)}
-    segmenter: str | None = None  # --segmenter MODEL.onnx: grey the background first (photos.segmenter)
+    segmenter: str | None = None  # --segmenter MODEL.onnx or FOLDER: grey the background first (photos)
     box_kind: str = "cyclist"
     vis: bool = True
     batch_size: int = 16
@@ -214,9 +214,9 @@ def predict_photos(paths: list[str], out: str | os.PathLike, opts: PredictOption
         predictor.model.cfg.fit_camera = opts.fit_camera
     segmenter = None
     if opts.segmenter is not None:
-        from bike8d.photos.segmenter import Segmenter
+        from bike8d.photos.segmenter import open_segmenter
 
-        segmenter = Segmenter(opts.segmenter)
+        segmenter = open_segmenter(opts.segmenter)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     run = _Run(predictor, out, opts, rider)
@@ -248,7 +248,8 @@ def predict_photos(paths: list[str], out: str | os.PathLike, opts: PredictOption
             continue
         log.info("%s: %d box(es), camera K from %s (fx %.0f px)", name, len(boxes), source, camera.K[0, 0])
         run.add(image_id, name, photo, camera, source, boxes,
-                segmenter.suppress(photo.rgb) if segmenter is not None and boxes else None)
+                segmenter.suppress(photo.rgb, boxes=[b.xywh for b in boxes])
+                if segmenter is not None and boxes else None)
     run.flush()
     write_json_atomic(out / "predictions.json", run.predictions)
     box_source = ["--box", "--detections", "--detector"][sources.index(True)]
