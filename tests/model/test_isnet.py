@@ -18,7 +18,7 @@ from bike8d.model.checkpoint import read_checkpoint
 from bike8d.model.encoders import ConvFrozenEncoder, IsNetEncoder
 from bike8d.model.network import build_network
 from bike8d.train import EncodedSamples, load_config, train
-from tests.model.toydata import TINY_MODEL
+from tests.model.toydata import TINY_MODEL, assert_same_function
 
 pytest.importorskip("onnx")
 pytest.importorskip("onnxruntime")
@@ -187,16 +187,7 @@ def test_conv_isnet_starts_as_the_conv_network_and_trains_over_encoded_maps(
     net = build_network(cfg.model, ref.kappa_mu)
     assert isinstance(net.encoder_k, ConvFrozenEncoder) and net.encoder_k.feature_channels == [12, 24, 28]
     init_weights(net, cfg.model, str(tmp_path / "conv" / "last.safetensors"))
-    net.eval()
-    g = torch.Generator().manual_seed(0)
-    crop, image = torch.rand(3, 3, 64, 64, generator=g), torch.rand(3, 3, 32, 32, generator=g)
-    box = torch.rand(3, 4, generator=g) * 0.2
-    with torch.no_grad():
-        a, b = ref(crop, image, box), net(crop, image, box)
-        cached = net(crop, image, box, feats_k=net.encoder_k.frozen_encoder.features(crop))
-    for k in ("pose", "kp2d", "keypoints_3d"):
-        torch.testing.assert_close(b[k], a[k], atol=1e-5, rtol=0)
-        torch.testing.assert_close(cached[k], b[k], atol=1e-5, rtol=0)
+    assert_same_function(ref, net.eval(), 3, frozen_maps=True)
     train(cfg, synthetic_set, str(tmp_path / "fused"), real=real_set)
     got, _ = read_checkpoint(tmp_path / "fused" / "last.safetensors")
     src, _ = read_checkpoint(tmp_path / "conv" / "last.safetensors")

@@ -219,3 +219,21 @@ def truth_batch(root: str, n: int | None = None) -> dict:
 # A SAM-layout ViT small enough to save and load in tests.
 TINY_VIT = {"embed_dim": 32, "depth": 2, "num_heads": 2, "global_attn_indexes": (1,)}
 CKPT_SIZE = 64  # the tiny checkpoint's "pretraining" image size (4 x 4 tokens)
+
+
+def assert_same_function(ref, net, n: int, crop: int = 64, image: int = 32, frozen_maps: bool = False):
+    """ref and net (eval mode) give the same pose, 2D and 3D keypoints on n seeded random inputs; with
+    frozen_maps also when net is handed its frozen encoder's maps computed beforehand
+    (train.frozen_samples)."""
+    import torch
+
+    g = torch.Generator().manual_seed(0)
+    x = (torch.rand(n, 3, crop, crop, generator=g), torch.rand(n, 3, image, image, generator=g),
+         torch.rand(n, 4, generator=g) * 0.2)
+    with torch.no_grad():
+        outs = [ref(*x), net(*x)]
+        if frozen_maps:
+            outs.append(net(*x, feats_k=net.encoder_k.frozen_encoder.features(x[0])))
+    for k in ("pose", "kp2d", "keypoints_3d"):
+        for o in outs[1:]:
+            torch.testing.assert_close(o[k], outs[0][k], atol=1e-5, rtol=0)
