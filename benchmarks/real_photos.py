@@ -61,6 +61,7 @@ from bike8d.photos.draw import MAX_SIDE, overlay
 from bike8d.photos.images import camera_for, load_image
 from bike8d.photos.profiles import AUTO, CHOICES, fit_profile, resolve_profile, with_profile
 from bike8d.photos.rider import load_rider_pose
+from bike8d.photos.segmenter import BoxSegmenter, open_segmenter
 from bike8d.predictor import Predictor
 
 KINDS = {"cyclist": "bbox", "bicycle": "bbox_bicycle"}
@@ -273,22 +274,64 @@ def tile(rgb, pred, cam: Camera, ann) -> Image.Image:
     return crop
 
 
-def cached_mask(seg, rgb: np.ndarray, folder: str | None, name: str, boxes=None) -> np.ndarray:
-    """The segmenter's mask of a photo (prompted by `boxes`, for a box segmenter), read from / written to
-    folder/<model>/<name>.npy when a folder is given (one subfolder a segmenter model, e.g. isnet-small and
-    isnet-small-512)."""
-    if folder is None:
-        return seg.mask(rgb, boxes)
-    model = os.path.splitext(os.path.basename(seg.path))[0]
-    path = os.path.join(folder, model, os.path.splitext(name)[0] + ".npy")
+def mask_path(seg, folder: str, name: str) -> str:
+    """folder/<model>/<name>.npy: one subfolder a segmenter model (e.g. isnet-small and isnet-small-512,
+    or the name of Segment Anything's folder)."""
+    model = os.path.splitext(os.path.basename(os.path.normpath(seg.path)))[0]
+    return os.path.join(folder, model, os.path.splitext(name)[0] + ".npy")
+
+
+def read_mask(path: str, shape: tuple[int, int]) -> np.ndarray | None:
+    """A cached mask of that shape, or None."""
     if os.path.isfile(path):
         m = np.load(path).astype(np.float32)
-        if m.shape == rgb.shape[:2]:
+        if m.shape == shape:
             return m
-    m = seg.mask(rgb, boxes)
+    return None
+
+
+def write_mask(path: str, m: np.ndarray) -> None:
     with atomic_path(path, suffix=".npy") as tmp:
         np.save(tmp, m.astype(np.float16))
+
+
+def cached_mask(seg, rgb: np.ndarray, folder: str | None, name: str) -> np.ndarray:
+    """The segmenter's mask of a photo, read from / written to mask_path when a folder is given."""
+    if folder is None:
+        return seg.mask(rgb)
+    path = mask_path(seg, folder, name)
+    m = read_mask(path, rgb.shape[:2])
+    if m is None:
+        m = seg.mask(rgb)
+        write_mask(path, m)
     return m
+
+
+def box_masked(seg, photos: dict, anns: list[dict], kind_boxes: dict, folder: str | None,
+               images: dict) -> dict[str, dict[int, np.ndarray]]:
+    """What the network sees with a box segmenter: kind -> image id -> the photo greyed outside the masks
+    of the boxes that reading is given, each photo embedded once for every reading; the masks cached as
+    cached_mask's, one subfolder a box kind."""
+    given: dict[str, dict[int, list]] = {kind: {} for kind in kind_boxes}
+    for kind, boxes in kind_boxes.items():
+        for a, b in zip(anns, boxes):
+            if b is not None:
+                given[kind].setdefault(a["image_id"], []).append(b)
+    out: dict[str, dict[int, np.ndarray]] = {kind: {} for kind in given}
+    for iid in sorted({i for g in given.values() for i in g}):
+        rgb = photos[iid].rgb
+        kinds = [k for k in given if iid in given[k]]
+        paths = {k: mask_path(seg, folder, f"{k}/{images[iid]['file_name']}") if folder else None
+                 for k in kinds}
+        masks = {k: read_mask(paths[k], rgb.shape[:2]) if paths[k] else None for k in kinds}
+        todo = [k for k in kinds if masks[k] is None]
+        for k, m in zip(todo, seg.masks(rgb, [given[k][iid] for k in todo]) if todo else []):
+            masks[k] = m
+            if paths[k]:
+                write_mask(paths[k], m)
+        for k in kinds:
+            out[k][iid] = seg.suppress(rgb, masks[k])
+    return out
 
 
 def main() -> None:
@@ -365,13 +408,15 @@ def main() -> None:
     seen = {i: p.rgb for i, p in photos.items()}  # what the network sees
     seg = None
     if args.segmenter:
-        from bike8d.photos.segmenter import BoxSegmenter, open_segmenter
-
         seg = open_segmenter(args.segmenter)
         if not isinstance(seg, BoxSegmenter):  # one mask a photo, whatever its boxes
             seen = {i: seg.suppress(rgb, cached_mask(seg, rgb, args.masks, images[i]["file_name"]))
                     for i, rgb in seen.items()}
     found = detected(args, photos, anns) if args.detector else None
+    kind_boxes = {kind: [a[field] for a in anns] if found is None else found[kind]["boxes"]
+                  for kind, field in KINDS.items()}
+    box_seen = (box_masked(seg, photos, anns, kind_boxes, args.masks, images)
+                if isinstance(seg, BoxSegmenter) else None)  # each reading's masks prompted by its boxes
     metrics, tiles = {"model": pred.meta.get("path"), "keypoint_model": pred.meta.get("keypoint_model"),
                       "fit_profile": args.fit_profile, "rider_pose": args.rider_pose,
                       "segmenter": args.segmenter, "fov": args.fov, "detector": args.detector,
@@ -379,17 +424,9 @@ def main() -> None:
                       "detector_tiles": args.detector_tiles if args.detector else None,
                       "split": args.split, "flip": args.flip, "set": args.set, "labels": args.labels,
                       "photos": len(images)}, []
-    for kind, field in KINDS.items():
-        boxes = [a[field] for a in anns] if found is None else found[kind]["boxes"]
+    for kind, boxes in kind_boxes.items():
         read = [i for i, b in enumerate(boxes) if b is not None]
-        kind_seen = seen
-        if isinstance(seg, BoxSegmenter):  # each photo's mask prompted by the boxes this reading is given
-            given: dict[int, list] = {}
-            for i in read:
-                given.setdefault(anns[i]["image_id"], []).append(boxes[i])
-            kind_seen = {iid: seg.suppress(photos[iid].rgb, cached_mask(
-                seg, photos[iid].rgb, args.masks, f"{kind}/{images[iid]['file_name']}", bx))
-                for iid, bx in given.items()}
+        kind_seen = seen if box_seen is None else box_seen[kind]
         items = [(kind_seen[anns[i]["image_id"]], [boxes[i]], Ks[anns[i]["image_id"]], anns[i]["image_id"])
                  for i in read]
         towards = None if rider is None else [

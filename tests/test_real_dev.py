@@ -392,3 +392,39 @@ def test_a_part_of_the_built_set_keeps_its_photos_and_labels(tmp_path):
                        (["--out", z, "--only", "a_"], "pass it as --from")):
         r = subprocess.run([*script, *args], capture_output=True, text=True)
         assert r.returncode != 0 and said in r.stderr, (args, r.stderr)
+
+
+def test_benchmark_box_masks_embed_each_photo_once_and_cache_each_kind(bench, tmp_path):
+    """With a box segmenter each photo is embedded once for both readings, each reading's mask prompted by
+    its own boxes; the masks are cached one subfolder a kind and read back without the segmenter."""
+    from types import SimpleNamespace
+
+    class Seg:  # mask value: how many boxes prompted it
+        path = str(tmp_path / "sam") + "/"
+
+        def __init__(self):
+            self.calls = []
+
+        def masks(self, rgb, box_sets):
+            self.calls.append([len(s) for s in box_sets])
+            return [np.full(rgb.shape[:2], float(len(s)), np.float32) for s in box_sets]
+
+        def suppress(self, rgb, m):
+            return m
+
+    photos = {1: SimpleNamespace(rgb=np.zeros((4, 6, 3), np.uint8)),
+              2: SimpleNamespace(rgb=np.zeros((5, 5, 3), np.uint8))}
+    anns = [{"image_id": 1}, {"image_id": 1}, {"image_id": 2}]
+    boxes = {"cyclist": [[0, 0, 1, 1], [1, 1, 1, 1], [0, 0, 2, 2]], "bicycle": [[0, 0, 1, 1], None, None]}
+    images = {1: {"file_name": "a.jpg"}, 2: {"file_name": "b.jpg"}}
+    seg = Seg()
+    out = bench.box_masked(seg, photos, anns, boxes, str(tmp_path / "masks"), images)
+    assert seg.calls == [[2, 1], [1]]  # photo 1 once for both kinds; photo 2 read with the cyclist box only
+    assert (out["cyclist"][1] == 2).all() and (out["bicycle"][1] == 1).all() and 2 not in out["bicycle"]
+    assert (tmp_path / "masks" / "sam" / "cyclist" / "a.npy").is_file()
+    again = Seg()
+    cached = bench.box_masked(again, photos, anns, boxes, str(tmp_path / "masks"), images)
+    assert again.calls == []
+    for kind in out:
+        for iid in out[kind]:
+            np.testing.assert_array_equal(cached[kind][iid], out[kind][iid])

@@ -18,7 +18,6 @@ stride 4, then patch merging to 128 (stride 8), stage 1 two attention blocks (wi
 
 from __future__ import annotations
 
-import itertools
 import os
 
 import numpy as np
@@ -288,11 +287,3 @@ def load(path: str | os.PathLike) -> TinyViT:
     net.requires_grad_(False)
     return net.eval()
 
-
-def attention_offsets(window: int) -> np.ndarray:
-    """TinyViT's relative-offset index of every token pair of a window (|dy|, |dx| numbered as first met):
-    what the export's bias tables are gathered by (used by the tests to build a table of that form)."""
-    pts = list(itertools.product(range(window), range(window)))
-    seen: dict[tuple[int, int], int] = {}
-    idx = [seen.setdefault((abs(a[0] - b[0]), abs(a[1] - b[1])), len(seen)) for a in pts for b in pts]
-    return np.array(idx).reshape(len(pts), len(pts))

@@ -112,20 +112,25 @@ class BoxSegmenter(Segmenter):
 
     def mask(self, rgb: np.ndarray, boxes=None) -> np.ndarray:
         """(H, W) float32 in {0, 1}: the union of the boxes' masks; all ones without a box (none greyed)."""
+        return self.masks(rgb, [boxes or []])[0]
+
+    def masks(self, rgb: np.ndarray, box_sets: list[list]) -> list[np.ndarray]:
+        """`mask` for each set of boxes, the photo embedded once for all of them (one set a box kind)."""
         H, W = rgb.shape[:2]
-        if not boxes:
-            return np.ones((H, W), np.float32)
-        emb, s = self.embedding(rgb)
-        out = np.zeros((H, W), np.float32)
-        for x, y, w, h in boxes:
-            feed = {"image_embeddings": emb,
-                    "point_coords": np.array([[[x * s, y * s], [(x + w) * s, (y + h) * s]]], np.float32),
-                    "point_labels": np.array([[2, 3]], np.float32),
-                    "mask_input": np.zeros((1, 1, 256, 256), np.float32),
-                    "has_mask_input": np.zeros(1, np.float32),
-                    "orig_im_size": np.array([H, W], np.float32)}
-            m = np.asarray(self.session.run(None, feed)[0], np.float32).reshape(-1, H, W)[0]
-            out = np.maximum(out, (m > 0).astype(np.float32))
+        emb, s = self.embedding(rgb) if any(box_sets) else (None, 0.0)
+        out = []
+        for boxes in box_sets:
+            union = np.zeros((H, W), np.float32) if boxes else np.ones((H, W), np.float32)
+            for x, y, w, h in boxes:
+                feed = {"image_embeddings": emb,
+                        "point_coords": np.array([[[x * s, y * s], [(x + w) * s, (y + h) * s]]], np.float32),
+                        "point_labels": np.array([[2, 3]], np.float32),
+                        "mask_input": np.zeros((1, 1, 256, 256), np.float32),
+                        "has_mask_input": np.zeros(1, np.float32),
+                        "orig_im_size": np.array([H, W], np.float32)}
+                m = np.asarray(self.session.run(None, feed)[0], np.float32).reshape(-1, H, W)[0]
+                union = np.maximum(union, (m > 0).astype(np.float32))
+            out.append(union)
         return out
 
 

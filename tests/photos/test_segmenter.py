@@ -183,6 +183,12 @@ def test_box_segmenter_masks_each_box_in_the_photos_pixels(sam_folder):
     np.testing.assert_array_equal(first["point_labels"], [[2, 3]])  # SAM's box corners
     np.testing.assert_array_equal(first["orig_im_size"], [300, 512])
     assert first["image_embeddings"].shape == (1, 256, 64, 64)
+    embedded = []
+    seg.embedding = lambda x, f=seg.embedding: embedded.append(1) or f(x)
+    one, none, both = seg.masks(rgb, [[(10, 20, 100, 50)], [], [(10, 20, 100, 50), (300, 100, 40, 150)]])
+    assert len(embedded) == 1 and (none == 1).all()  # one embedding for every set of boxes
+    np.testing.assert_array_equal(both, want)
+    assert one.sum() == 100 * 50
     out = seg.suppress(rgb, boxes=[(10, 20, 100, 50)])
     from bike8d.data.looks import GREY
 
