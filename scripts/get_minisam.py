@@ -41,33 +41,29 @@ CHECK_SIDE = 1024  # the export's fixed input side
 TOLERANCE = 1e-4  # largest difference to the export's output, relative to its largest magnitude
 
 
-def convert(onnx_path: str, out_path: str, check: bool = True) -> float:
-    """Write TinyViT's weights read from `onnx_path` to `out_path` (safetensors); with `check`, run both on
-    a seeded random input and return the largest difference relative to the export's largest value."""
+def convert(onnx_path: str, out_path: str) -> float:
+    """Write TinyViT's weights read from `onnx_path` to `out_path` (safetensors), after running both on a
+    seeded random input; returns the largest difference relative to the export's largest value."""
+    import onnxruntime as ort
     import torch
     from safetensors.torch import save_file
 
     from bike8d.model import tinyvit
 
     sd = tinyvit.weights_from_onnx(onnx_path)
-    err = 0.0
-    if check:
-        import onnxruntime as ort
-
-        net = tinyvit.TinyViT().eval()
-        net.load_state_dict(sd)
-        session = ort.InferenceSession(onnx_path, providers=["CPUExecutionProvider"])
-        inp = session.get_inputs()[0]
-        side = inp.shape[2] if isinstance(inp.shape[2], int) else CHECK_SIDE
-        x = np.random.default_rng(0).standard_normal((1, 3, side, side)).astype(np.float32)
-        ref = session.run(None, {inp.name: x})[0]
-        with torch.no_grad():
-            got = net(torch.from_numpy(x))[-1].numpy()
-        err = float(np.abs(got - ref).max() / max(np.abs(ref).max(), 1e-12))
-        if err > TOLERANCE:
-            raise Bike8dError(f"{onnx_path}: bike8d's TinyViT differs from the export by {err:.2g} of its "
-                              f"scale "
-                              f"(over {TOLERANCE:g}): not the network this script knows")
+    net = tinyvit.TinyViT().eval()
+    net.load_state_dict(sd)
+    session = ort.InferenceSession(onnx_path, providers=["CPUExecutionProvider"])
+    inp = session.get_inputs()[0]
+    side = inp.shape[2] if isinstance(inp.shape[2], int) else CHECK_SIDE
+    x = np.random.default_rng(0).standard_normal((1, 3, side, side)).astype(np.float32)
+    ref = session.run(None, {inp.name: x})[0]
+    with torch.no_grad():
+        got = net(torch.from_numpy(x))[-1].numpy()
+    err = float(np.abs(got - ref).max() / max(np.abs(ref).max(), 1e-12))
+    if err > TOLERANCE:
+        raise Bike8dError(f"{onnx_path}: bike8d's TinyViT differs from the export by {err:.2g} of its scale "
+                          f"(over {TOLERANCE:g}): not the network this script knows")
     with atomic_path(out_path, suffix=".safetensors") as tmp:
         save_file(sd, tmp, metadata={"source": PACKAGE, "format": "bike8d.model.tinyvit.TinyViT"})
     return err

@@ -26,9 +26,8 @@ import torch.nn.functional as F
 from torch import nn
 
 from bike8d.errors import Bike8dError
+from bike8d.model.sam import PIXEL_MEAN, PIXEL_STD  # noqa: F401 - SAM's preprocessing, TinyViT's too
 
-PIXEL_MEAN = (123.675, 116.28, 103.53)  # SAM's preprocessing, on 0..255 RGB
-PIXEL_STD = (58.395, 57.12, 57.375)
 DIMS = (64, 128, 160, 320)
 DEPTHS = (2, 2, 6, 2)
 HEADS = (2, 4, 5, 10)
