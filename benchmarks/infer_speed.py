@@ -261,13 +261,14 @@ def without_fit(net: Bike8dNet) -> Bike8dNet:
     return bare
 
 
-def time_predictor(net: Bike8dNet, batch: int, frames: int, flip: bool | None = None) -> float:
+def time_predictor(net: Bike8dNet, batch: int, frames: int, flip: bool | None = None,
+                   second_look: bool = False) -> float:
     """Predictor.predict_many on one image with `batch` boxes in one call, ms per box (flip: the flip
-    test; None: the network's model.fit_flip)."""
+    test; None: the network's model.fit_flip; second_look: every box a cyclist box read twice)."""
     image, boxes = scene(batch)
-    predictor = Predictor(net, batch_size=batch, flip=flip)
-    items = [(image, boxes, None, 0)]
-    return timed(lambda: predictor.predict_many(items), frames) / batch
+    predictor = Predictor(net, batch_size=batch, flip=flip, second_look=second_look)
+    items, kinds = [(image, boxes, None, 0)], [["cyclist"] * batch]
+    return timed(lambda: predictor.predict_many(items, kinds=kinds), frames) / batch
 
 
 def network_inputs(net: Bike8dNet, batch: int) -> tuple[torch.Tensor, ...]:
@@ -485,6 +486,11 @@ def measure_default(args, rows: list[dict], notes: list[str]) -> tuple[str, floa
             progress(f"Predictor, batch {b}, with fit and the flip test")
             rows.append(row(f"{name} + flip test (model.fit_flip): Predictor.predict_many", b, True,
                             time_predictor(net, b, args.frames, flip=True)))
+    if args.second_look:
+        for b in BATCHES:
+            progress(f"Predictor, batch {b}, with fit and the second look")
+            rows.append(row(f"{name} + second look (cyclist boxes): Predictor.predict_many", b, True,
+                            time_predictor(net, b, args.frames, second_look=True)))
     if not (mc.fit_articulation or mc.fit_pose):
         notes.append("the default config has no test-time fit: with fit = without fit")
     if mc.camera_aware:  # its forward takes each box's camera, which the bare-network timing has no place for
@@ -548,6 +554,8 @@ def main() -> None:
     ap.add_argument("--no-paper", action="store_true", help="skip the paper recipe")
     ap.add_argument("--no-onnx", action="store_true", help="skip ONNX Runtime")
     ap.add_argument("--flip", action="store_true", help="also time the Predictor with the flip test")
+    ap.add_argument("--second-look", action="store_true",
+                    help="also time the Predictor with the second look (every box a cyclist box)")
     ap.add_argument("--no-paper-onnx", action="store_true", help="skip ONNX Runtime for the paper network")
     ap.add_argument("--out", default=None, help="also write the numbers to this JSON file")
     ap.add_argument("--keypoint-model", default=None, metavar="CKPT_OR_RUN",

@@ -359,6 +359,9 @@ def main() -> None:
     ap.add_argument("--split", default="val", choices=["val", "train", "all"],
                     help="the dev set's part: val (held out from training, default), train, or all")
     ap.add_argument("--flip", action="store_true", help="the flip test (model.fit_flip)")
+    ap.add_argument("--second-look", action="store_true",
+                    help="cyclist boxes' keypoints read again from the bicycle's own box "
+                    "(`predict --second-look`)")
     ap.add_argument("--set", action="append", default=[], metavar="model.fit_KEY=VALUE",
                     help="override a test-time fit setting, as `bike8d evaluate --set` (repeatable)")
     ap.add_argument("--committed-only", action="store_true",
@@ -398,7 +401,8 @@ def main() -> None:
         return rescore(args, anns, images, earlier)
     rider = load_rider_pose(args.rider_pose)  # a missing model is refused before the network loads
     args.rider_pose = None if rider is None else rider.path
-    kw = {"flip": args.flip or None, "keypoint_model": args.keypoint_model}  # flip None: the model's own
+    kw = {"flip": args.flip or None, "keypoint_model": args.keypoint_model,  # flip None: the model's own
+          "second_look": args.second_look}
     pred = Predictor.from_checkpoint(args.model, **kw) if args.model else Predictor.from_pretrained(**kw)
     args.fit_profile = resolve_profile(args.fit_profile, pred.model.cfg)
     profile = fit_profile(args.fit_profile)
@@ -422,7 +426,8 @@ def main() -> None:
                       "segmenter": args.segmenter, "fov": args.fov, "detector": args.detector,
                       "min_score": args.min_score if args.detector else None,
                       "detector_tiles": args.detector_tiles if args.detector else None,
-                      "split": args.split, "flip": args.flip, "set": args.set, "labels": args.labels,
+                      "split": args.split, "flip": args.flip, "second_look": args.second_look,
+                      "set": args.set, "labels": args.labels,
                       "photos": len(images)}, []
     for kind, boxes in kind_boxes.items():
         read = [i for i, b in enumerate(boxes) if b is not None]
@@ -431,7 +436,7 @@ def main() -> None:
                  for i in read]
         towards = None if rider is None else [
             rider.facing(photos[anns[i]["image_id"]].rgb, [boxes[i]], [kind]) for i in read]
-        preds = [r[0] for r in pred.predict_many(items, towards)]
+        preds = [r[0] for r in pred.predict_many(items, towards, [[kind]] * len(items))]
         kind_anns = [anns[i] for i in read]
         metrics[kind] = score_by_size(preds, kind_anns, [Ks[a["image_id"]] for a in kind_anns])
         if rider is not None:  # how many had a cue, and how many of those were turned round

@@ -79,6 +79,7 @@ def _predict(args):
         min_score=args.min_score,
         model=args.model,
         keypoint_model=args.keypoint_model,
+        second_look=args.second_look,
         K=parse_intrinsics(args.intrinsics) if args.intrinsics else None,
         fov=args.fov,
         camera=camera,
@@ -232,6 +233,9 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--keypoint-model", default=None, metavar="CKPT_OR_RUN",
                    help="a second model whose 2D keypoints the test-time fit explains in place of --model's "
                    "own (docs/predict.md, \"Keypoints from a second model\")")
+    s.add_argument("--second-look", action="store_true",
+                   help="cyclist boxes: read the keypoints again from the bicycle's own box, found by the "
+                   "first reading (docs/predict.md, \"The second look\")")
     s.add_argument("--intrinsics", default=None, metavar="FX,FY,CX,CY", help="camera intrinsics, pixels")
     s.add_argument("--fov", type=float, default=None, metavar="DEG", help="horizontal field of view")
     s.add_argument("--camera", default=None, metavar="FILE",

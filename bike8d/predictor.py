@@ -8,6 +8,13 @@ default scaled to the image), and the predictions are in that camera's world fra
   same pixel ray with depth scaled by the focal-length ratio (an object of the same apparent size is
   farther for a longer focal length): `retarget_translation`; the pose, which that network sees in
   camera axes, is then carried into the given camera's world (`camera_to_world`).
+
+The second look (`second_look`, for cyclist boxes): a cyclist box shows the rider too, so the bicycle fills
+less of its crop and its small parts are read coarser. The box is read once, the bicycle's own box is
+taken from that reading (`bicycle_box`: its keypoints' and wheels' extent in the photo), the keypoint
+branch reads a crop of that box, and the first reading is fitted again to those keypoints. The rotation,
+shape and articulation it starts from stay the first reading's, which the rider helps (docs/predict.md,
+"The second look").
 """
 
 from __future__ import annotations
@@ -19,14 +26,23 @@ import numpy as np
 import torch
 
 from bike8d.errors import Bike8dError
-from bike8d.geometry.camera import Camera, retarget_translation
-from bike8d.geometry.crop import box_info, denormalise_crop, edge_context_box, uncrop_points, warp_crop
+from bike8d.geometry.camera import Camera, project, retarget_translation
+from bike8d.geometry.crop import (
+    box_info,
+    carry_points,
+    denormalise_crop,
+    edge_context_box,
+    uncrop_points,
+    warp_crop,
+)
 from bike8d.geometry.rotation import euler_xyz_from_matrix, euler_xyz_to_matrix
-from bike8d.kinematics.articulation import heading, heading_deg, repose
+from bike8d.kinematics.articulation import heading, heading_deg, repose, wheel_rims
 from bike8d.kinematics.pose import ROTATION, TRANSLATION, pose_from_dict, pose_to_dict
 from bike8d.model.checkpoint import load_model, shipped_models, shipped_weights
+from bike8d.model.flip import combine, flip_inputs
 
 log = logging.getLogger(__name__)
+BOX_KINDS = ("cyclist", "bicycle")  # what a box shows: bicycle and rider (SPEC §5 bbox), or bbox_bicycle
 cv2.setNumThreads(1)  # OpenCV's spinning thread pool slows torch down badly on few cores (see data/loader.py)
 
 
@@ -70,6 +86,23 @@ def to_predictions(out: dict, boxes: np.ndarray, image_ids, crop_size: int, K=No
         }
         for i, b, p, k, k2, h in zip(image_ids, boxes, pose, kp3d, kp2d, head)
     ]
+
+
+def bicycle_box(pred: dict, cam: Camera) -> np.ndarray | None:
+    """The bicycle's own box (COCO x, y, w, h) by a prediction in `cam`'s world: the extent of its 11
+    keypoints and of both wheels' rims (kinematics.articulation.wheel_rims) projected into the photo,
+    clipped to it. None where nothing of it lies in front of the camera and inside the photo."""
+    kc, pose = np.asarray(pred["keypoints_3d_canonical"], float), pose_from_dict(pred["pose8d"])
+    X = np.concatenate([np.asarray(pred["keypoints_3d"], float), wheel_rims(kc, pose)])
+    R = np.asarray(cam.R, float)
+    if ((X - np.asarray(cam.C, float)) @ R[2] <= 1e-6).any():  # a point at or behind the camera
+        return None
+    uv = project(X, np.asarray(cam.K, float), np.asarray(cam.C, float), R)
+    lo = np.clip(uv.min(0), 0, [cam.width, cam.height])
+    hi = np.clip(uv.max(0), 0, [cam.width, cam.height])
+    if (hi - lo < 1).any():
+        return None
+    return np.array([lo[0], lo[1], hi[0] - lo[0], hi[1] - lo[1]])
 
 
 def pose_camera(pose8d: dict, C: np.ndarray, R_c: np.ndarray | None = None) -> dict:
@@ -144,12 +177,16 @@ class Predictor:
     """A trained network on the CPU (or `device`) for images and boxes from any 2D detector."""
 
     def __init__(self, model, meta: dict | None = None, device: str | torch.device = "cpu",
-                 batch_size: int = 16, flip: bool | None = None, keypoint_model=None):
+                 batch_size: int = 16, flip: bool | None = None, keypoint_model=None,
+                 second_look: bool = False):
         """flip: the flip test (None: the model's model.fit_flip). keypoint_model: a checkpoint, run
         folder or shipped name whose 2D keypoints this model's test-time fit explains in place of its own
-        (Bike8dNet.keypoints_from; docs/predict.md, "Keypoints from a second model")."""
+        (Bike8dNet.keypoints_from; docs/predict.md, "Keypoints from a second model"). second_look: read the
+        keypoints of boxes given as cyclist boxes again from the bicycle's own box (the module's
+        docstring); the keypoint model's, where there is one."""
         self.model = model.to(device).eval()
         self.flip = model.cfg.fit_flip if flip is None else bool(flip)
+        self.second_look = bool(second_look)
         self.meta = dict(meta or {})
         self.device = torch.device(device)
         if keypoint_model is not None:
@@ -175,7 +212,8 @@ class Predictor:
                               "reinstall bike8d or pass a checkpoint (--model / Predictor.from_checkpoint)")
         return cls.from_checkpoint(path, device, **kw)
 
-    def predict(self, image: np.ndarray, boxes, K=None, image_id: int = 0, towards=None) -> list[dict]:
+    def predict(self, image: np.ndarray, boxes, K=None, image_id: int = 0, towards=None,
+                kinds=None) -> list[dict]:
         """Args:
             image: (H, W, 3) uint8 RGB.
             boxes: (N, 4) COCO [x, y, w, h] pixels.
@@ -184,17 +222,23 @@ class Predictor:
             towards: (N,) which way each bicycle rides by a cue outside the network, +1 towards the camera,
                 -1 away, 0 none (photos.rider.RiderPose.facing); a reading that disagrees is turned round
                 before the test-time fit (Bike8dNet.turned; the prediction's `turned` says so). None: no cue.
+            kinds: (N,) each box's kind, "cyclist" (bicycle and rider) or "bicycle"; with `second_look`,
+                cyclist boxes get the second look (the prediction's `bicycle_box` is the box it read).
+                None: none of them.
         Returns N SPEC §6 dicts in that camera's world (pose8d degrees/metres, keypoints_3d world,
         keypoints_2d image px, heading, heading_deg, pose_camera).
         """
-        return self.predict_many([(image, boxes, K, image_id)], None if towards is None else [towards])[0]
+        return self.predict_many([(image, boxes, K, image_id)], None if towards is None else [towards],
+                                 None if kinds is None else [kinds])[0]
 
-    def predict_many(self, items, towards=None) -> list[list[dict]]:
+    def predict_many(self, items, towards=None, kinds=None) -> list[list[dict]]:
         """[(image, boxes, camera (as in predict) or None, image_id), ...] -> one list of dicts per item;
         the boxes of all items go through the network `batch_size` at a time (one forward a batch).
-        towards: None, or one (N,) array per item, as in predict."""
+        towards, kinds: None, or one (N,) sequence per item, as in predict."""
         if towards is not None and len(towards) != len(items):
             raise Bike8dError(f"towards: {len(towards)} arrays for {len(items)} items")
+        if kinds is not None and len(kinds) != len(items):
+            raise Bike8dError(f"kinds: {len(kinds)} lists for {len(items)} items")
         cfg = self.model.cfg
         parts, meta = [], []  # per item: inputs; per box: (item, box, camera, image_id, crop box, cue)
         for n, (image, boxes, camera, image_id) in enumerate(items):
@@ -211,20 +255,77 @@ class Predictor:
             cue = np.zeros(len(boxes)) if towards is None else np.asarray(towards[n], float).reshape(-1)
             if len(cue) != len(boxes):
                 raise Bike8dError(f"towards: {len(cue)} values for {len(boxes)} boxes (item {n})")
-            meta += [(n, b, cam, image_id, c, d) for b, c, d in zip(boxes, seen, cue)]
+            kind = [None] * len(boxes) if kinds is None else list(kinds[n])
+            if len(kind) != len(boxes) or not set(kind) <= {None, *BOX_KINDS}:
+                raise Bike8dError(f"kinds: item {n} has {len(boxes)} boxes and kinds {kind}; expected one of "
+                                  f"{list(BOX_KINDS)} a box")
+            meta += [(n, b, cam, image_id, c, d, k) for b, c, d, k in zip(boxes, seen, cue, kind)]
         results: list[list[dict]] = [[] for _ in items]
         if not meta:
             return results
         x = {k: torch.cat([p[k] for p in parts]) for k in parts[0]}
+        flat = []
         for s in range(0, len(meta), self.batch_size):
             rows = meta[s : s + self.batch_size]
             batch = {k: v[s : s + len(rows)] for k, v in x.items()}
-            for row, pred in zip(rows, self._forward(batch, rows)):
-                results[row[0]].append(pred)
+            flat += self._forward(batch, rows)
+        if self.second_look:
+            self._look_again(items, meta, x, flat)
+        for row, pred in zip(meta, flat):
+            results[row[0]].append(pred)
         return results
 
+    def _look_again(self, items, meta, x: dict, flat: list[dict]) -> None:
+        """The second look at each cyclist box (the module's docstring): `flat[i]`, the first reading of
+        meta[i], replaced by the first reading fitted to the keypoints of the bicycle's own box."""
+        cfg = self.model.cfg
+        again = []  # (index, the bicycle's box, its crop's box)
+        for i, (row, pred) in enumerate(zip(meta, flat)):
+            if row[6] != "cyclist":
+                continue
+            cam = row[2]
+            box = bicycle_box(pred, cam)
+            if box is not None:
+                seen = edge_context_box(box[None], cam.width, cam.height, cfg.edge_context)[0]
+                again.append((i, box, seen))
+        for s in range(0, len(again), self.batch_size):
+            part = again[s : s + self.batch_size]
+            idx = [i for i, _, _ in part]
+            second = [prepare_inputs(items[meta[i][0]][0], box[None], cfg.crop_size, cfg.image_size,
+                                     meta[i][2].K if cfg.perspective_crop else None)
+                      for i, _, box in part]
+            second = {k: torch.cat([p[k] for p in second]) for k in ("crop", "box_info")}
+            second["box"] = np.array([box for _, _, box in part])
+            batch = {k: v[idx] for k, v in x.items()}
+            for (i, bike, _), pred in zip(part, self._forward(batch, [meta[i] for i in idx], second)):
+                pred["bicycle_box"] = [float(v) for v in bike]
+                flat[i] = pred
+
+    def _second_keypoints(self, second: dict, camera: dict, first_box: torch.Tensor, crop_K) -> dict:
+        """The keypoint branch (the keypoint model's, where there is one) on the second crops, with the flip
+        test where it is on, carried into the first crops' normalised coordinates (Bike8dNet.read's
+        `keypoints`). crop_K: the cameras of perspective crops, or None."""
+        S = self.model.cfg.crop_size
+        src = self.model.keypoint_net or self.model
+        box = torch.as_tensor(second["box"], dtype=first_box.dtype, device=first_box.device)
+        cam = {**camera, "box": box}
+        crop, info = second["crop"].to(self.device), second["box_info"].to(self.device)
+        kp = src.keypoints(crop, info, cam)
+        if self.flip:
+            fc, _, fb, fcam = flip_inputs(crop, crop, info, cam)
+            kp = combine(src, kp, src.keypoints(fc, fb, fcam), cam)
+        out = {"kp2d": carry_points(kp["kp2d"].double(), box, first_box, S, crop_K)}
+        if "pair_near" in kp:
+            out["pair_near"] = kp["pair_near"]
+        if "heatmap" in kp:  # the spread in the first crop's units: the ratio of the two crops' sides
+            spread = src.dec_2dk.spread(kp["heatmap"], src.cfg.keypoint_pairs == "axial")
+            out["kp_spread"] = spread * (box[:, 2:].amax(-1) / first_box[:, 2:].amax(-1))[:, None]
+        return out
+
     @torch.inference_mode()
-    def _forward(self, x: dict, rows) -> list[dict]:
+    def _forward(self, x: dict, rows, second: dict | None = None) -> list[dict]:
+        """rows: meta entries (predict_many). second: the second look's crops of these rows (crop, box_info,
+        box: the crops' boxes), whose keypoints the fit explains in place of the first crops'."""
         aware = self.model.cfg.camera_aware
         boxes, seen = np.array([r[1] for r in rows]), np.array([r[4] for r in rows])  # given, the crops'
         cams = [r[2] for r in rows]
@@ -241,8 +342,12 @@ class Predictor:
             nets = [Camera(K=c.K, C=n.C, R=n.R, width=n.width, height=n.height) for c, n in zip(cams, nets)]
             fit_K = t([n.K for n in nets])
         cue = torch.as_tensor([r[5] for r in rows], dtype=torch.float32)
+        keypoints = None
+        if second is not None:
+            crop_K = camera["K"].double() if self.model.cfg.perspective_crop else None
+            keypoints = self._second_keypoints(second, camera, camera["box"], crop_K)
         _, out = self.model.read(x["crop"], x["image"], x["box_info"], camera, camera["box"], self.flip,
-                                 fit_K=fit_K, towards=cue if cue.any() else None)
+                                 fit_K=fit_K, towards=cue if cue.any() else None, keypoints=keypoints)
         preds = to_predictions(out, boxes, [r[3] for r in rows], self.model.cfg.crop_size,
                                [c.K for c in nets] if self.model.cfg.perspective_crop else None, seen)
         kc = out["canonical"].double().cpu().numpy()

@@ -123,6 +123,15 @@ def uncrop_points(uv_crop: torch.Tensor, box: torch.Tensor, size: int = 512, K: 
     return torch.stack([u, v], -1)
 
 
+@numpy_compatible
+def carry_points(x: torch.Tensor, from_box: torch.Tensor, to_box: torch.Tensor, size: int = 512,
+                 K: torch.Tensor | None = None) -> torch.Tensor:
+    """Normalised coordinates (..., N, 2) of points in the crop of `from_box` -> the same image points in the
+    normalised coordinates of the crop of `to_box` (boxes (..., 4); K: perspective crops' cameras)."""
+    uv = uncrop_points(denormalise_crop(x, size), from_box.to(x.dtype), size, K)
+    return normalise_crop(crop_points(uv, to_box.to(x.dtype), size, K), size)
+
+
 def border_sides(x, y, w, h, W, H):
     """Which sides of boxes (x, y, w, h) touch the W x H image's border, within half a pixel: (left, top,
     right, bottom) booleans, numpy or torch alike (the view numbers' truncation flag, edge_context_box)."""

@@ -14,9 +14,11 @@ from bike8d.geometry._backend import check_shape, numpy_compatible
 from bike8d.geometry.rotation import axis_angle_matrix, euler_xyz_from_matrix, euler_xyz_to_matrix
 from bike8d.kinematics.keypoints import (
     FLIP_PERMUTATION,
+    FRONT_WHEEL_CENTER,
     NUM_KEYPOINTS,
     PEDAL_AXLE,
     PEDALLED,
+    REAR_WHEEL_CENTER,
     STEERED,
     STEERING_AXIS_1,
     STEERING_AXIS_2,
@@ -160,3 +162,24 @@ def mirror_across(kc: torch.Tensor, pose: torch.Tensor, normal: torch.Tensor) ->
     out[:, THETA_S] = -pose[:, THETA_S]
     out[:, THETA_P] = wrap_deg(pose[:, THETA_P] + 180.0)
     return mirror_canonical(kc), out
+
+
+@numpy_compatible
+def wheel_rims(kc: torch.Tensor, pose: torch.Tensor, n: int = 36) -> torch.Tensor:
+    """Points on both wheels' outer edges, world frame: (..., 2 n, 3), rear wheel first. Each wheel is a
+    circle about its hub in the bicycle's plane (body x-y), of the hub's height over the ground as radius
+    (the wheels touch the ground plane y = 0, SPEC §1); the front wheel's circle is not turned with the
+    steering, which moves its outline by a few per cent of the wheel at most."""
+    check_shape(kc, (NUM_KEYPOINTS, 3), "kc")
+    k = articulate(kc, pose)
+    a = torch.arange(n, dtype=k.dtype, device=k.device) * (2 * np.pi / n)
+    ring = torch.stack([torch.cos(a), torch.sin(a), torch.zeros_like(a)], -1)  # (n, 3)
+    rims = []
+    for hub in (REAR_WHEEL_CENTER, FRONT_WHEEL_CENTER):
+        c = k[..., hub, :]  # (..., 3)
+        r = (-c[..., 1]).clamp_min(0)[..., None, None]  # y is down: the hub's height
+        rims.append(c[..., None, :] + r * ring)
+    body = torch.cat(rims, -2)
+    pose = pose.to(k.dtype)
+    R = euler_xyz_to_matrix(pose[..., list(ROTATION)])
+    return body @ R.transpose(-1, -2) + pose[..., None, list(TRANSLATION)]

@@ -81,6 +81,9 @@ from bike8d.model.flip import flip_forward
 
 BOX_INFO_DIM = 4
 KEYPOINT_HEADS = ("tokens", "heatmap")
+# what `read` takes as keypoints read elsewhere: normalised crop coordinates (B, 11, 2), the axial pairs'
+# near-logits (B, 2), each keypoint's heatmap spread in this crop's normalised units (B, 11)
+KEYPOINT_OVERRIDES = ("kp2d", "pair_near", "kp_spread")
 KEYPOINT_PAIRS = ("named", "either", "depth", "axial")
 
 
@@ -315,16 +318,27 @@ class Bike8dNet(nn.Module):
         return self._keypoint_branch(crop, box_info)[0]
 
     def read(self, crop, image, box_info, camera: dict, box: torch.Tensor, flip: bool = False,
-             fit_K: torch.Tensor | None = None, towards: torch.Tensor | None = None) -> tuple[dict, dict]:
+             fit_K: torch.Tensor | None = None, towards: torch.Tensor | None = None,
+             keypoints: dict | None = None) -> tuple[dict, dict]:
         """What inference does with a batch: the forward, with `flip` the flip test (model.flip), then
         the test-time fit (`fit`). camera: the CAMERA_KEYS dict the network works in; box (B, 4) COCO.
         fit_K (B, 3, 3): other intrinsics for the fit (the photo's own, where the network works in the
         SPEC camera scaled to it): the forward's translation is re-read through them first (same pixel,
         depth by the focal ratio: geometry.camera.retarget_translation), and the fit projects through
         them. towards (B,): which way a cue outside the network says each bicycle rides (`turned`), or
-        None. Returns (the forward's output as it is, for the losses; the fitted answer)."""
+        None. keypoints: 2D keypoints read elsewhere for these crops (KEYPOINT_OVERRIDES: kp2d in this crop's
+        normalised coordinates, pair_near, kp_spread), which the fit explains in place of the forward's
+        own (the Predictor's second look); None: the forward's. Returns (the forward's output as it is,
+        for the losses; the fitted answer)."""
         out = self(crop, image, box_info, camera=camera)
         seen = flip_forward(self, crop, image, box_info, camera, out) if flip else out
+        if keypoints is not None:
+            unknown = sorted(set(keypoints) - set(KEYPOINT_OVERRIDES))
+            if unknown or "kp2d" not in keypoints:
+                raise Bike8dError(f"keypoints: expected kp2d and any of {list(KEYPOINT_OVERRIDES)}, got "
+                                  f"{sorted(keypoints)}")
+            seen = {k: v for k, v in seen.items() if k != "heatmap"}  # its spread is the crop's own
+            seen.update({k: v.to(out["kp2d"].dtype) for k, v in keypoints.items()})
         if towards is not None:
             seen = self.turned(seen, towards, camera["C"])
         K, R = camera["K"], camera["R"]
@@ -407,8 +421,11 @@ class Bike8dNet(nn.Module):
             penalty = cfg.fit_swap_penalty * (2 * torch.sigmoid(out["pair_near"].abs()) - 1)
         canonical = out["canonical"]
         sigma = cfg.fit_sigma
-        if cfg.fit_sigma_spread is not None and "heatmap" in out:  # each keypoint as sure as its heatmap
-            spread = self.dec_2dk.spread(out["heatmap"], cfg.keypoint_pairs == "axial")
+        if cfg.fit_sigma_spread is not None and ("heatmap" in out or "kp_spread" in out):
+            # each keypoint as sure as its heatmap (or as the heatmap it was read from elsewhere)
+            spread = out.get("kp_spread")
+            if spread is None:
+                spread = self.dec_2dk.spread(out["heatmap"], cfg.keypoint_pairs == "axial")
             sigma = cfg.fit_sigma * (spread / cfg.fit_sigma_spread).clamp_min(1.0)
         fitted = lambda start: self._fit_from(canonical, start, kp2d, K, C, box, R, pairs, penalty, sigma)
         pose = fitted(out["pose"])

@@ -57,6 +57,7 @@ class PredictOptions:
     detector_layout: str = "auto"
     detector_tiles: bool = False  # the detector also on square tiles of wide photos (photos.detector.tiles)
     keypoint_model: str | None = None  # a second model's 2D keypoints for the fit (Bike8dNet.keypoints_from)
+    second_look: bool = False  # --second-look: cyclist boxes' keypoints read again from the bicycle's box
     min_score: float = 0.3
     model: str | None = None  # checkpoint or run folder; None: the shipped model
     K: np.ndarray | None = None
@@ -116,7 +117,8 @@ class _Run:
         if self.rider is not None:  # the photo itself, not the segmenter's greyed one
             towards = [self.rider.facing(photo.rgb, [b.xywh for b in bx], [b.kind for b in bx])
                        for _, _, photo, _, _, bx, _ in self.pending]
-        results = self.predictor.predict_many(items, towards)
+        kinds = [[b.kind for b in bx] for _, _, _, _, _, bx, _ in self.pending]
+        results = self.predictor.predict_many(items, towards, kinds)
         for n, ((iid, name, photo, K, source, boxes, _), preds) in enumerate(zip(self.pending, results)):
             for j, (p, b) in enumerate(zip(preds, boxes)):
                 p["file_name"] = name
@@ -205,7 +207,8 @@ def predict_photos(paths: list[str], out: str | os.PathLike, opts: PredictOption
     rider = _rider(opts)  # a missing rider model is refused before the model loads, as the detector is
     if opts.fit_profile != AUTO:
         fit_profile(opts.fit_profile)  # an unknown name is refused before the model loads
-    kw = dict(batch_size=opts.batch_size, flip=opts.flip, keypoint_model=opts.keypoint_model)
+    kw = dict(batch_size=opts.batch_size, flip=opts.flip, keypoint_model=opts.keypoint_model,
+              second_look=opts.second_look)
     predictor = Predictor.from_checkpoint(opts.model, **kw) if opts.model else Predictor.from_pretrained(**kw)
     opts.fit_profile = resolve_profile(opts.fit_profile, predictor.model.cfg)
     log.info("test-time fit profile %s", opts.fit_profile)
@@ -254,7 +257,7 @@ def predict_photos(paths: list[str], out: str | os.PathLike, opts: PredictOption
     write_json_atomic(out / "predictions.json", run.predictions)
     box_source = ["--box", "--detections", "--detector"][sources.index(True)]
     summary = {"model": predictor.meta.get("path"), "keypoint_model": predictor.meta.get("keypoint_model"),
-               "fit_profile": opts.fit_profile,
+               "fit_profile": opts.fit_profile, "second_look": opts.second_look,
                "segmenter": opts.segmenter, "rider_pose": opts.rider_pose, "box_source": box_source,
                "box_kind": opts.box_kind, "images": run.images, "errors": run.errors}
     write_json_atomic(out / "run.json", summary, indent=1)
