@@ -417,7 +417,7 @@ def measure_segmenter(args, rows: list[dict], notes: list[str]) -> None:
                 t0 = time.perf_counter()
                 seg.suppress(rgb, boxes=boxes)
                 times.append(1000 * (time.perf_counter() - t0))
-            what = f", {len(boxes)} box(es)" if boxes else ""
+            what = f", {len(boxes)} box(es), encoder {os.path.basename(seg.encoder)}" if boxes else ""
             rows.append(row(f"segmenter {os.path.basename(os.path.normpath(path))} ({seg.size} px input), "
                             f"a photo{what}", 1, None, None, float(np.median(times))))
     notes.append("segmenter: per photo, not per box: one mask serves every bicycle in it (Segment Anything's "
