@@ -240,7 +240,7 @@ class Predictor:
         if kinds is not None and len(kinds) != len(items):
             raise Bike8dError(f"kinds: {len(kinds)} lists for {len(items)} items")
         cfg = self.model.cfg
-        parts, meta = [], []  # per item: inputs; per box: (item, box, camera, image_id, crop box, cue)
+        parts, meta = [], []  # per item: inputs; per box: (item, box, camera, image_id, crop box, cue, kind)
         for n, (image, boxes, camera, image_id) in enumerate(items):
             image, boxes = _check_image(image), _check_boxes(boxes)
             if not len(boxes):
@@ -311,13 +311,14 @@ class Predictor:
         cam = {**camera, "box": box}
         crop, info = second["crop"].to(self.device), second["box_info"].to(self.device)
         kp = src.keypoints(crop, info, cam)
-        if self.flip:
+        if self.flip:  # the keypoint branch reads no full image: the crop stands in for it
             fc, _, fb, fcam = flip_inputs(crop, crop, info, cam)
             kp = combine(src, kp, src.keypoints(fc, fb, fcam), cam)
         out = {"kp2d": carry_points(kp["kp2d"].double(), box, first_box, S, crop_K)}
         if "pair_near" in kp:
             out["pair_near"] = kp["pair_near"]
-        if "heatmap" in kp:  # the spread in the first crop's units: the ratio of the two crops' sides
+        if "heatmap" in kp:  # the spread in the first crop's units: the ratio of the two crops' sides (exact
+            # for affine crops, the crops' centres' for perspective ones)
             spread = src.dec_2dk.spread(kp["heatmap"], src.cfg.keypoint_pairs == "axial")
             out["kp_spread"] = spread * (box[:, 2:].amax(-1) / first_box[:, 2:].amax(-1))[:, None]
         return out
