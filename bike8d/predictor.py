@@ -91,7 +91,8 @@ def to_predictions(out: dict, boxes: np.ndarray, image_ids, crop_size: int, K=No
 def bicycle_box(pred: dict, cam: Camera) -> np.ndarray | None:
     """The bicycle's own box (COCO x, y, w, h) by a prediction in `cam`'s world: the extent of its 11
     keypoints and of both wheels' rims (kinematics.articulation.wheel_rims) projected into the photo,
-    clipped to it. None where nothing of it lies in front of the camera and inside the photo."""
+    clipped to it. None where any of those points lies at or behind the camera, or where less than a pixel
+    of their extent is inside the photo."""
     kc, pose = np.asarray(pred["keypoints_3d_canonical"], float), pose_from_dict(pred["pose8d"])
     X = np.concatenate([np.asarray(pred["keypoints_3d"], float), wheel_rims(kc, pose)])
     R = np.asarray(cam.R, float)
