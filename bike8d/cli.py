@@ -105,7 +105,8 @@ def _serve(args):
 
     serve(args.host, args.port, model=args.model, keypoint_model=args.keypoint_model, data=args.data,
           detector=args.detector, detector_layout=args.detector_layout, detector_tiles=args.detector_tiles,
-          min_score=args.min_score, fit_profile=args.fit_profile, rider_pose=args.rider_pose)
+          min_score=args.min_score, fit_profile=args.fit_profile, rider_pose=args.rider_pose,
+          second_look=args.second_look)
 
 
 def _train(args):
@@ -277,6 +278,8 @@ def build_parser() -> argparse.ArgumentParser:
                    "wild (camera-aware, for calibrated cameras: --camera) or default (the default)")
     s.add_argument("--keypoint-model", default=None, metavar="CKPT_OR_RUN",
                    help="a second model whose 2D keypoints the fit explains (as `bike8d predict`)")
+    s.add_argument("--second-look", action="store_true",
+                   help="cyclist boxes read again from the bicycle's own box (as `bike8d predict`)")
     s.add_argument("--data", default=None, metavar="DIR",
                    help="a folder of photos to label: DIR/annotations.json (SPEC §5) is written after "
                    "every change")

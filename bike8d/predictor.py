@@ -265,42 +265,41 @@ class Predictor:
         if not meta:
             return results
         x = {k: torch.cat([p[k] for p in parts]) for k in parts[0]}
-        flat = []
         for s in range(0, len(meta), self.batch_size):
             rows = meta[s : s + self.batch_size]
             batch = {k: v[s : s + len(rows)] for k, v in x.items()}
-            flat += self._forward(batch, rows)
-        if self.second_look:
-            self._look_again(items, meta, x, flat)
-        for row, pred in zip(meta, flat):
-            results[row[0]].append(pred)
+            for row, pred in zip(rows, self._forward(batch, rows, items)):
+                results[row[0]].append(pred)
         return results
 
-    def _look_again(self, items, meta, x: dict, flat: list[dict]) -> None:
-        """The second look at each cyclist box (the module's docstring): `flat[i]`, the first reading of
-        meta[i], replaced by the first reading fitted to the keypoints of the bicycle's own box."""
+    def _look_again(self, items, rows, reading: dict, ask: dict, preds: list[dict], nets) -> None:
+        """The second look at the cyclist boxes among `rows` (the module's docstring): preds[i], the first
+        answer to rows[i], replaced by the same `reading` (Bike8dNet.look's, this batch's) answered again
+        with the keypoints of the bicycle's own box. ask: the first answer's other arguments
+        (Bike8dNet.answer: camera, box, fit_K, towards)."""
         cfg = self.model.cfg
-        again = []  # (index, the bicycle's box, its crop's box)
-        for i, (row, pred) in enumerate(zip(meta, flat)):
-            if row[6] != "cyclist":
-                continue
-            cam = row[2]
-            box = bicycle_box(pred, cam)
+        again = []  # (index in the batch, the bicycle's box, its crop's box)
+        for i, (row, pred) in enumerate(zip(rows, preds)):
+            box = bicycle_box(pred, row[2]) if row[6] == "cyclist" else None
             if box is not None:
-                seen = edge_context_box(box[None], cam.width, cam.height, cfg.edge_context)[0]
-                again.append((i, box, seen))
-        for s in range(0, len(again), self.batch_size):
-            part = again[s : s + self.batch_size]
-            idx = [i for i, _, _ in part]
-            second = [prepare_inputs(items[meta[i][0]][0], box[None], cfg.crop_size, cfg.image_size,
-                                     meta[i][2].K if cfg.perspective_crop else None)
-                      for i, _, box in part]
-            second = {k: torch.cat([p[k] for p in second]) for k in ("crop", "box_info")}
-            second["box"] = np.array([box for _, _, box in part])
-            batch = {k: v[idx] for k, v in x.items()}
-            for (i, bike, _), pred in zip(part, self._forward(batch, [meta[i] for i in idx], second)):
-                pred["bicycle_box"] = [float(v) for v in bike]
-                flat[i] = pred
+                seen_box = edge_context_box(box[None], row[2].width, row[2].height, cfg.edge_context)[0]
+                again.append((i, box, seen_box))
+        if not again:
+            return
+        idx = [i for i, _, _ in again]
+        second = [prepare_inputs(items[rows[i][0]][0], crop_box[None], cfg.crop_size, cfg.image_size,
+                                 rows[i][2].K if cfg.perspective_crop else None)
+                  for i, _, crop_box in again]
+        second = {k: torch.cat([p[k] for p in second]) for k in ("crop", "box_info")}
+        second["box"] = np.array([crop_box for _, _, crop_box in again])
+        sub = _take(ask, idx)
+        crop_K = sub["camera"]["K"].double() if cfg.perspective_crop else None
+        keypoints = self._second_keypoints(second, sub["camera"], sub["box"], crop_K)
+        out = self.model.answer(_take(reading, idx), **sub, keypoints=keypoints)
+        for (i, bike, _), pred in zip(again, self._predictions(out, [rows[i] for i in idx],
+                                                               [nets[i] for i in idx])):
+            pred["bicycle_box"] = [float(v) for v in bike]
+            preds[i] = pred
 
     def _second_keypoints(self, second: dict, camera: dict, first_box: torch.Tensor, crop_K) -> dict:
         """The keypoint branch (the keypoint model's, where there is one) on the second crops, with the flip
@@ -325,11 +324,11 @@ class Predictor:
         return out
 
     @torch.inference_mode()
-    def _forward(self, x: dict, rows, second: dict | None = None) -> list[dict]:
-        """rows: meta entries (predict_many). second: the second look's crops of these rows (crop, box_info,
-        box: the crops' boxes), whose keypoints the fit explains in place of the first crops'."""
+    def _forward(self, x: dict, rows, items) -> list[dict]:
+        """rows: meta entries (predict_many) of the batch x; items: predict_many's, whose photos the second
+        look crops again."""
         aware = self.model.cfg.camera_aware
-        boxes, seen = np.array([r[1] for r in rows]), np.array([r[4] for r in rows])  # given, the crops'
+        seen = np.array([r[4] for r in rows])  # the crops' boxes
         cams = [r[2] for r in rows]
         # the camera the network works in: the photo's own (camera-aware) or its training camera
         nets = cams if aware else [Camera.spec_scaled(c.width, c.height) for c in cams]
@@ -344,12 +343,19 @@ class Predictor:
             nets = [Camera(K=c.K, C=n.C, R=n.R, width=n.width, height=n.height) for c, n in zip(cams, nets)]
             fit_K = t([n.K for n in nets])
         cue = torch.as_tensor([r[5] for r in rows], dtype=torch.float32)
-        keypoints = None
-        if second is not None:
-            crop_K = camera["K"].double() if self.model.cfg.perspective_crop else None
-            keypoints = self._second_keypoints(second, camera, camera["box"], crop_K)
-        _, out = self.model.read(x["crop"], x["image"], x["box_info"], camera, camera["box"], self.flip,
-                                 fit_K=fit_K, towards=cue if cue.any() else None, keypoints=keypoints)
+        ask = {"camera": camera, "box": camera["box"], "fit_K": fit_K, "towards": cue if cue.any() else None}
+        _, reading = self.model.look(x["crop"], x["image"], x["box_info"], camera, self.flip)
+        preds = self._predictions(self.model.answer(reading, **ask), rows, nets)
+        if self.second_look:
+            self._look_again(items, rows, reading, ask, preds, nets)
+        return preds
+
+    def _predictions(self, out: dict, rows, nets) -> list[dict]:
+        """Bike8dNet.answer's `out` for `rows` (meta entries) as SPEC §6 dicts in each photo's camera; nets:
+        the cameras the network worked in."""
+        aware = self.model.cfg.camera_aware
+        boxes, seen = np.array([r[1] for r in rows]), np.array([r[4] for r in rows])  # given, the crops'
+        cams = [r[2] for r in rows]
         preds = to_predictions(out, boxes, [r[3] for r in rows], self.model.cfg.crop_size,
                                [c.K for c in nets] if self.model.cfg.perspective_crop else None, seen)
         kc = out["canonical"].double().cpu().numpy()
@@ -363,3 +369,10 @@ class Predictor:
             if turn:
                 p["turned"] = True  # turned round by the cue of `towards` (Bike8dNet.turned)
         return preds
+
+
+def _take(d, idx: list[int]):
+    """The rows idx of a batch's dict (tensors batch first, nested dicts, None kept)."""
+    if isinstance(d, dict):
+        return {k: _take(v, idx) for k, v in d.items()}
+    return d[idx] if isinstance(d, torch.Tensor) and d.dim() else d

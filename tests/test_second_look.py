@@ -114,8 +114,18 @@ def test_read_explains_keypoints_given_in_place_of_its_own(frames):
         with pytest.raises(Bike8dError, match="heatmap"):
             model.read(x["crop"], x["image"], x["box_info"], camera, camera["box"],
                        keypoints={**own, "heatmap": out["heatmap"]})
+        # one look answered twice (the predictor's second look reuses the batch's forward): the reading
+        # is left as it was, and each answer is read's
+        _, reading = model.look(x["crop"], x["image"], x["box_info"], camera)
+        kept = {k: v.clone() for k, v in reading.items()}
+        again = model.answer(reading, camera, camera["box"], keypoints=moved)
+        first = model.answer(reading, camera, camera["box"])
     torch.testing.assert_close(same["pose"], plain["pose"])
     assert not torch.allclose(other["pose"], plain["pose"])
+    torch.testing.assert_close(again["pose"], other["pose"])
+    torch.testing.assert_close(first["pose"], plain["pose"])
+    for k, v in kept.items():
+        torch.testing.assert_close(reading[k], v, rtol=0, atol=0)
 
 
 def test_the_second_look_reads_cyclist_boxes_only_and_keeps_the_rotation(frames):

@@ -320,25 +320,36 @@ class Bike8dNet(nn.Module):
     def read(self, crop, image, box_info, camera: dict, box: torch.Tensor, flip: bool = False,
              fit_K: torch.Tensor | None = None, towards: torch.Tensor | None = None,
              keypoints: dict | None = None) -> tuple[dict, dict]:
-        """What inference does with a batch: the forward, with `flip` the flip test (model.flip), then
-        the test-time fit (`fit`). camera: the CAMERA_KEYS dict the network works in; box (B, 4) COCO.
-        fit_K (B, 3, 3): other intrinsics for the fit (the photo's own, where the network works in the
-        SPEC camera scaled to it): the forward's translation is re-read through them first (same pixel,
-        depth by the focal ratio: geometry.camera.retarget_translation), and the fit projects through
-        them. towards (B,): which way a cue outside the network says each bicycle rides (`turned`), or
-        None. keypoints: 2D keypoints read elsewhere for these crops (KEYPOINT_OVERRIDES: kp2d in this crop's
-        normalised coordinates, pair_near, kp_spread), which the fit explains in place of the forward's
-        own (the Predictor's second look); None: the forward's. Returns (the forward's output as it is,
-        for the losses; the fitted answer)."""
+        """What inference does with a batch: `look`, then `answer`. Returns (the forward's output as it
+        is, for the losses; the fitted answer)."""
+        out, seen = self.look(crop, image, box_info, camera, flip)
+        return out, self.answer(seen, camera, box, fit_K, towards, keypoints)
+
+    def look(self, crop, image, box_info, camera: dict, flip: bool = False) -> tuple[dict, dict]:
+        """The forward, and with `flip` the flip test (model.flip) on it. camera: the CAMERA_KEYS dict the
+        network works in. Returns (the forward's output, what the fit reads: the flip test's combination
+        or the forward's output itself)."""
         out = self(crop, image, box_info, camera=camera)
-        seen = flip_forward(self, crop, image, box_info, camera, out) if flip else out
+        return out, (flip_forward(self, crop, image, box_info, camera, out) if flip else out)
+
+    def answer(self, seen: dict, camera: dict, box: torch.Tensor, fit_K: torch.Tensor | None = None,
+               towards: torch.Tensor | None = None, keypoints: dict | None = None) -> dict:
+        """The test-time fit (`fit`) of `look`'s reading `seen`. camera: the CAMERA_KEYS dict the network
+        works in; box (B, 4) COCO. fit_K (B, 3, 3): other intrinsics for the fit (the photo's own, where
+        the network works in the SPEC camera scaled to it): the forward's translation is re-read through
+        them first (same pixel, depth by the focal ratio: geometry.camera.retarget_translation), and the
+        fit projects through them. towards (B,): which way a cue outside the network says each bicycle
+        rides (`turned`), or None. keypoints: 2D keypoints read elsewhere for these crops
+        (KEYPOINT_OVERRIDES: kp2d in this crop's normalised coordinates, pair_near, kp_spread), which the
+        fit explains in place of the forward's own (the Predictor's second look); None: the forward's.
+        One reading may be answered more than once: `seen` is not changed."""
         if keypoints is not None:
             unknown = sorted(set(keypoints) - set(KEYPOINT_OVERRIDES))
             if unknown or "kp2d" not in keypoints:
                 raise Bike8dError(f"keypoints: expected kp2d and any of {list(KEYPOINT_OVERRIDES)}, got "
                                   f"{sorted(keypoints)}")
             seen = {k: v for k, v in seen.items() if k != "heatmap"}  # its spread is the crop's own
-            seen.update({k: v.to(out["kp2d"].dtype) for k, v in keypoints.items()})
+            seen.update({k: v.to(seen["kp2d"].dtype) for k, v in keypoints.items()})
         if towards is not None:
             seen = self.turned(seen, towards, camera["C"])
         K, R = camera["K"], camera["R"]
@@ -351,7 +362,7 @@ class Bike8dNet(nn.Module):
         if self.cfg.fit_depth == "keypoints":
             seen = self.redepth(seen, K, camera["C"], box, R)
         fitted = self.fit(seen, K, camera["C"], box, R)
-        return out, ({**fitted, "turned": seen["turned"]} if "turned" in seen else fitted)
+        return {**fitted, "turned": seen["turned"]} if "turned" in seen else fitted
 
     def turned(self, out: dict, towards: torch.Tensor, C: torch.Tensor) -> dict:
         """`out` with each bicycle that a cue says rides the other way turned round. towards (B,): +1 riding

@@ -141,7 +141,7 @@ def create_app(predictor: Predictor, data: str | None = None, detector=None,
         xywh = [b.xywh for b in boxes]
         towards = None if rider is None else rider.facing(rgb, xywh, [b.kind for b in boxes])
         with forward_lock:
-            preds = predictor.predict(rgb, xywh, K, towards=towards)
+            preds = predictor.predict(rgb, xywh, K, towards=towards, kinds=[b.kind for b in boxes])
         for j, (p, b) in enumerate(zip(preds, boxes)):
             p["box_kind"] = b.kind
             if towards is not None:
@@ -193,7 +193,8 @@ def create_app(predictor: Predictor, data: str | None = None, detector=None,
     @app.get("/api/info", summary="The model, the keypoints and what this server offers")
     def info() -> dict:
         return {"model": predictor.meta.get("path"), "fit_profile": profile,
-                "rider_pose": None if rider is None else rider.path, "keypoints": list(NAMES),
+                "second_look": predictor.second_look, "rider_pose": None if rider is None else rider.path,
+                "keypoints": list(NAMES),
                 "skeleton": [list(e) for e in SKELETON], "detector": detector is not None,
                 "labelling": None if store is None else str(store.root),
                 "limits": {"max_bytes": limits.max_bytes, "max_pixels": limits.max_pixels}}

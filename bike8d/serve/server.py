@@ -44,7 +44,8 @@ def _import_uvicorn():
 
 def build(model: str | None = None, data: str | None = None, detector: str | None = None,
           detector_layout: str = "auto", min_score: float = 0.3, fit_profile: str = AUTO,
-          detector_tiles: bool = False, keypoint_model: str | None = None, rider_pose: str | None = "built"):
+          detector_tiles: bool = False, keypoint_model: str | None = None, rider_pose: str | None = "built",
+          second_look: bool = False):
     """The app with the model loaded (once): a checkpoint or run folder, else the shipped model; the
     detector given, else the one scripts/get_detector.py built (photos.detector.default_detector)."""
     _import_uvicorn()
@@ -59,17 +60,17 @@ def build(model: str | None = None, data: str | None = None, detector: str | Non
     from bike8d.photos.rider import load_rider_pose
 
     rider = load_rider_pose(rider_pose)
-    return create_app(load_predictor(model, keypoint_model), data=data, detector=det,
+    return create_app(load_predictor(model, keypoint_model, second_look), data=data, detector=det,
                       examples=default_examples(), profile=fit_profile, rider=rider)
 
 
-def load_predictor(model: str | None = None, keypoint_model: str | None = None):
+def load_predictor(model: str | None = None, keypoint_model: str | None = None, second_look: bool = False):
     """A checkpoint or run folder, else the shipped model (with `keypoint_model`'s 2D keypoints where
-    given: Predictor); one prediction on a blank image pays the first call's costs (allocations, lazy
-    initialisation) before any user waits for it."""
+    given, and the second look at cyclist boxes with `second_look`: Predictor); one prediction on a blank
+    image pays the first call's costs (allocations, lazy initialisation) before any user waits for it."""
     from bike8d.predictor import Predictor
 
-    kw = {"keypoint_model": keypoint_model}
+    kw = {"keypoint_model": keypoint_model, "second_look": second_look}
     predictor = Predictor.from_checkpoint(model, **kw) if model else Predictor.from_pretrained(**kw)
     predictor.predict(np.zeros((WARM_UP, WARM_UP, 3), np.uint8), [[0, 0, WARM_UP, WARM_UP]])
     return predictor

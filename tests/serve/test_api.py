@@ -218,6 +218,29 @@ def test_shipped_model_on_an_example_photo():
     assert inside.mean() > 0.8  # the keypoints are about the box
 
 
+def test_the_second_look_serves_cyclist_boxes_only():
+    """bike8d serve --second-look: a cyclist box is read again from the bicycle's own box (its
+    predictions carry bicycle_box), a bicycle box once, as `bike8d predict --second-look` does."""
+    from bike8d.predictor import Predictor
+
+    folder = default_examples()
+    if folder is None:
+        pytest.skip("no examples/ folder beside the package (not a source checkout)")
+    c = TestClient(create_app(Predictor.from_pretrained(second_look=True), examples=folder))
+    assert c.get("/api/info").json()["second_look"] is True
+    box = next(e for e in c.get("/api/examples").json() if e["name"] == "road_rider.jpg")["boxes"][0]
+    image = (folder / "road_rider.jpg").read_bytes()
+    answers = {}
+    for kind in ("cyclist", "bicycle"):
+        r = post(c, "/api/predict", {"box": ",".join(map(str, box)), "box_kind": kind}, image,
+                 "road_rider.jpg", "image/jpeg")
+        assert r.status_code == 200, r.text
+        answers[kind] = r.json()[0]
+    assert "bicycle_box" in answers["cyclist"] and "bicycle_box" not in answers["bicycle"]
+    x, y, w, h = answers["cyclist"]["bicycle_box"]
+    assert w * h < box[2] * box[3] * 1.2  # the bicycle's own box, not a grown cyclist's
+
+
 def test_the_photo_profile_fits_through_square_pixels_of_the_spec_field_of_view(tiny_predictor, photos):
     """create_app(profile="photo"): the profile's fit settings on the model, and a photo with no camera
     gets square pixels of the SPEC's field of view (X-Camera-Source "profile"), as `bike8d predict

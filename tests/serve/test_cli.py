@@ -24,7 +24,7 @@ def test_loopback_by_default(fake_run, capsys):
     assert main(["serve", "--data", "DIR", "--keypoint-model", "KP"]) == 0
     (app, kw), = fake_run
     assert kw["host"] == "127.0.0.1" and kw["port"] == 8000 and app[1]["data"] == "DIR"
-    assert app[1]["keypoint_model"] == "KP"
+    assert app[1]["keypoint_model"] == "KP" and app[1]["second_look"] is False
     err = capsys.readouterr()
     assert "NOT only on this machine" not in err.err and "http://127.0.0.1:8000/" in err.out
 
@@ -34,6 +34,16 @@ def test_any_other_host_is_said_loudly(fake_run, capsys):
     assert fake_run[0][1]["host"] == "0.0.0.0" and fake_run[0][1]["port"] == 8123
     err = capsys.readouterr().err
     assert "listening on 0.0.0.0, NOT only on this machine" in err and "!" * 100 in err
+
+
+def test_the_second_look_reaches_the_app(fake_run):
+    assert main(["serve", "--second-look"]) == 0
+    assert fake_run[0][0][1]["second_look"] is True
+
+
+def test_build_with_the_second_look(tiny_predictor):
+    c = TestClient(server.build(model=tiny_predictor.meta["path"], second_look=True))
+    assert c.get("/api/info").json()["second_look"] is True
 
 
 def test_is_loopback():
