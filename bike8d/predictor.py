@@ -49,12 +49,18 @@ cv2.setNumThreads(1)  # OpenCV's spinning thread pool slows torch down badly on 
 def prepare_inputs(rgb: np.ndarray, boxes: np.ndarray, crop_size: int, image_size: int, K=None) -> dict:
     """Image (H, W, 3) uint8 + boxes (N, 4) -> inputs crop (N, 3, S, S), image (N, 3, F, F), box_info.
     K (3, 3): perspective crops through this camera (model.perspective_crop); None: the affine H_b."""
-    H, W = rgb.shape[:2]
     full = cv2.resize(rgb, (image_size, image_size), interpolation=cv2.INTER_AREA).transpose(2, 0, 1)
+    return {**crop_inputs(rgb, boxes, crop_size, K),
+            "image": torch.from_numpy(np.ascontiguousarray(np.repeat(full[None], len(boxes), 0)))}
+
+
+def crop_inputs(rgb: np.ndarray, boxes: np.ndarray, crop_size: int, K=None) -> dict:
+    """prepare_inputs without the full image: crop (N, 3, S, S) and box_info (what the keypoint branch
+    reads)."""
+    H, W = rgb.shape[:2]
     crops = np.stack([warp_crop(rgb, b, crop_size, K=K).transpose(2, 0, 1) for b in boxes])
     return {
         "crop": torch.from_numpy(np.ascontiguousarray(crops)),
-        "image": torch.from_numpy(np.ascontiguousarray(np.repeat(full[None], len(boxes), 0))),
         "box_info": torch.from_numpy(
             box_info(np.asarray(boxes, float), float(W), float(H)).astype(np.float32)
         ),
@@ -287,10 +293,10 @@ class Predictor:
         if not again:
             return
         idx = [i for i, _, _ in again]
-        second = [prepare_inputs(items[rows[i][0]][0], crop_box[None], cfg.crop_size, cfg.image_size,
-                                 rows[i][2].K if cfg.perspective_crop else None)
+        second = [crop_inputs(items[rows[i][0]][0], crop_box[None], cfg.crop_size,
+                              rows[i][2].K if cfg.perspective_crop else None)
                   for i, _, crop_box in again]
-        second = {k: torch.cat([p[k] for p in second]) for k in ("crop", "box_info")}
+        second = {k: torch.cat([p[k] for p in second]) for k in second[0]}
         second["box"] = np.array([crop_box for _, _, crop_box in again])
         sub = _take(ask, idx)
         crop_K = sub["camera"]["K"].double() if cfg.perspective_crop else None
